@@ -1,0 +1,1 @@
+"""Camera models, epipolar geometry, trajectories, metrics and the gtsam smoother."""

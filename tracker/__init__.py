@@ -1,0 +1,1 @@
+"""Keypoint trackers: the learned transformer tracker and the KLT baseline."""
