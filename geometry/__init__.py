@@ -7,9 +7,25 @@ from geometry.camera import (
     RadTanCamera,
     camera_from_dict,
 )
+from geometry.metrics import (
+    ATE,
+    RPE,
+    align_trajectory,
+    ate_rmse,
+    path_length,
+    relative_pose_error,
+    umeyama_alignment,
+)
 from geometry.trajectory import Trajectory, read_kitti, read_tum, write_kitti, write_tum
 
 __all__ = [
+    "ATE",
+    "RPE",
+    "align_trajectory",
+    "ate_rmse",
+    "path_length",
+    "relative_pose_error",
+    "umeyama_alignment",
     "Camera",
     "EquidistantCamera",
     "PinholeCamera",
