@@ -1,0 +1,436 @@
+"""Two-view geometry on normalised image coordinates: essential matrix, pose, triangulation.
+
+All functions take undistorted normalised coordinates ``(x/z, y/z)`` as ``(N, 2)`` arrays.
+Relative poses follow OpenCV: ``X2 = R @ X1 + t`` maps points from camera 1 into camera 2
+(``R, t`` is ``camera2_T_camera1``). Degenerate input (too few points, identical points, cv2
+failures) gives a result with ``success=False`` and a ``message``; wrong shapes raise
+``ValueError``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "EssentialResult",
+    "RelativePose",
+    "RotationFit",
+    "Triangulation",
+    "essential_from_pose",
+    "estimate_essential",
+    "refine_pose",
+    "fit_rotation",
+    "parallax_angles",
+    "projection_matrix",
+    "recover_pose",
+    "rotation_compensated_flow",
+    "sampson_error",
+    "triangulate",
+]
+
+MIN_ESSENTIAL_POINTS = 5
+
+
+def _points(a: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2) (normalised x/z, y/z), got {arr.shape}")
+    return arr
+
+
+def _pair(n1: np.ndarray, n2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a, b = _points(n1, "n1"), _points(n2, "n2")
+    if len(a) != len(b):
+        raise ValueError(f"n1 and n2 must have the same length, got {len(a)} and {len(b)}")
+    return a, b
+
+
+def _rays(n: np.ndarray) -> np.ndarray:
+    r = np.concatenate([n, np.ones((len(n), 1))], axis=1)
+    return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+
+def _finite_mask(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+
+
+def _degenerate(a: np.ndarray, b: np.ndarray, ok: np.ndarray) -> str | None:
+    if ok.sum() < MIN_ESSENTIAL_POINTS:
+        return f"only {int(ok.sum())} finite correspondences, need {MIN_ESSENTIAL_POINTS}"
+    spread = max(np.ptp(a[ok], axis=0).max(), np.ptp(b[ok], axis=0).max())
+    if spread < 1e-9:
+        return "all points are identical"
+    return None
+
+
+@dataclass
+class EssentialResult:
+    """Essential matrix from RANSAC; ``inliers`` is per input correspondence."""
+
+    success: bool
+    E: np.ndarray  # (3, 3); zeros when not successful
+    inliers: np.ndarray  # (N,) bool
+    message: str = ""
+
+    @property
+    def num_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+
+def estimate_essential(
+    n1: np.ndarray,
+    n2: np.ndarray,
+    threshold_px: float = 1.0,
+    focal_px: float = 500.0,
+    confidence: float = 0.999,
+    max_iters: int = 1000,
+) -> EssentialResult:
+    """Essential matrix by ``cv2.USAC_MAGSAC`` on normalised coordinates.
+
+    ``threshold_px`` is the inlier threshold in pixels; it is divided by ``focal_px`` to get
+    normalised units. (``cv2.RANSAC`` is not used: it throws solvePoly assertions in cv2 5.x.)
+    """
+    a, b = _pair(n1, n2)
+    if threshold_px <= 0 or focal_px <= 0:
+        raise ValueError(
+            f"threshold_px and focal_px must be > 0, got {threshold_px} and {focal_px}"
+        )
+    n = len(a)
+    ok = _finite_mask(a, b)
+    fail = EssentialResult(False, np.zeros((3, 3)), np.zeros(n, dtype=bool))
+    problem = _degenerate(a, b, ok)
+    if problem:
+        fail.message = problem
+        return fail
+    try:
+        E, mask = cv2.findEssentialMat(
+            a[ok],
+            b[ok],
+            np.eye(3),
+            method=cv2.USAC_MAGSAC,
+            prob=confidence,
+            threshold=threshold_px / focal_px,
+            maxIters=max_iters,
+        )
+    except cv2.error as exc:  # degenerate configurations inside OpenCV
+        fail.message = f"cv2.findEssentialMat failed: {str(exc).strip().splitlines()[-1]}"
+        return fail
+    if E is None or mask is None or E.shape[0] < 3:
+        fail.message = "cv2.findEssentialMat found no model"
+        return fail
+    inliers = np.zeros(n, dtype=bool)
+    inliers[np.flatnonzero(ok)] = mask.ravel().astype(bool)
+    if inliers.sum() < MIN_ESSENTIAL_POINTS:
+        fail.message = f"only {int(inliers.sum())} inliers"
+        fail.inliers = inliers
+        return fail
+    return EssentialResult(True, np.asarray(E[:3], dtype=np.float64), inliers)
+
+
+@dataclass
+class RelativePose:
+    """``camera2_T_camera1`` as ``R`` (3,3) and unit ``t`` (3,); ``inliers`` passed cheirality."""
+
+    success: bool
+    R: np.ndarray
+    t: np.ndarray
+    inliers: np.ndarray  # (N,) bool
+    message: str = ""
+
+    @property
+    def num_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+    @property
+    def T(self) -> np.ndarray:
+        """4x4 ``camera2_T_camera1``."""
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = self.R, self.t
+        return out
+
+
+def recover_pose(
+    E: np.ndarray,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    mask: np.ndarray | None = None,
+    distance_thresh: float = 1000.0,
+    refine: bool = True,
+    inlier_threshold: float = 0.002,
+) -> RelativePose:
+    """Pick the one of four ``(R, t)`` decompositions of ``E`` with most points in front.
+
+    With ``refine`` the chosen pose is polished by :func:`refine_pose` on the cheirality
+    inliers, then the inliers are re-selected among all finite points (Sampson error below
+    ``inlier_threshold``, normalised units, and positive depth in both views) and the pose is
+    polished again: MAGSAC's mask alone leaves ~2x the attainable rotation error.
+
+    ``distance_thresh`` (in units of the unit-length baseline) is large on purpose: OpenCV's
+    default of 50 picks flipped poses when the scene is deep relative to the baseline.
+    """
+    a, b = _pair(n1, n2)
+    E = np.asarray(E, dtype=np.float64)
+    if E.shape != (3, 3):
+        raise ValueError(f"E must have shape (3, 3), got {E.shape}")
+    n = len(a)
+    use = _finite_mask(a, b)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool).ravel()
+        if mask.shape != (n,):
+            raise ValueError(f"mask must have shape ({n},), got {mask.shape}")
+        use &= mask
+    fail = RelativePose(False, np.eye(3), np.zeros(3), np.zeros(n, dtype=bool))
+    if use.sum() < MIN_ESSENTIAL_POINTS or not np.all(np.isfinite(E)) or np.abs(E).max() == 0:
+        fail.message = f"{int(use.sum())} usable points or an invalid E"
+        return fail
+    try:
+        count, R, t, pmask, _ = cv2.recoverPose(
+            E, a[use], b[use], np.eye(3), distanceThresh=distance_thresh
+        )
+    except cv2.error as exc:
+        fail.message = f"cv2.recoverPose failed: {str(exc).strip().splitlines()[-1]}"
+        return fail
+    inliers = np.zeros(n, dtype=bool)
+    inliers[np.flatnonzero(use)] = pmask.ravel() > 0
+    if count < MIN_ESSENTIAL_POINTS:
+        fail.message = f"only {count} points in front of both cameras"
+        fail.inliers = inliers
+        return fail
+    R, t = np.asarray(R, np.float64), np.asarray(t, np.float64).ravel()
+    if refine:
+        R, t = refine_pose(R, t, a[inliers], b[inliers], huber=inlier_threshold)
+        finite = _finite_mask(a, b)
+        for _ in range(2):
+            err = np.full(n, np.inf)
+            err[finite] = np.abs(sampson_error(essential_from_pose(R, t), a[finite], b[finite]))
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, t
+            tri = triangulate(np.eye(4)[:3], T[:3], a, b, np.inf, 0.0)
+            cand = finite & (err < inlier_threshold) & (tri.depth > 0)
+            with np.errstate(invalid="ignore"):
+                cand &= (tri.points @ R.T + t)[:, 2] > 0
+            if cand.sum() < MIN_ESSENTIAL_POINTS:
+                break
+            inliers = cand
+            R, t = refine_pose(R, t, a[inliers], b[inliers], huber=inlier_threshold)
+    return RelativePose(True, R, t, inliers)
+
+
+def essential_from_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``E = [t]x R`` for camera2_T_camera1 ``(R, t)``."""
+    t = np.asarray(t, np.float64).ravel()
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    return tx @ np.asarray(R, np.float64)
+
+
+def sampson_error(E: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """Signed Sampson distance (normalised units) of each correspondence to ``E``."""
+    a, b = _pair(n1, n2)
+    x1 = np.concatenate([a, np.ones((len(a), 1))], axis=1)
+    x2 = np.concatenate([b, np.ones((len(b), 1))], axis=1)
+    Ex1, Etx2 = x1 @ E.T, x2 @ E
+    num = np.sum(x2 * Ex1, axis=1)
+    den = Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2
+    return num / np.sqrt(np.maximum(den, 1e-300))
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
+
+
+def refine_pose(
+    R: np.ndarray,
+    t: np.ndarray,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    iterations: int = 20,
+    huber: float = 0.003,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Refine a relative pose (``t`` unit length) by Levenberg-Marquardt on the Sampson error.
+
+    Five parameters (rotation increment, translation direction on its tangent plane),
+    Huber-weighted with threshold ``huber`` (normalised units). ``n1, n2`` should be inliers.
+    MAGSAC's own final model is noticeably less accurate than this refinement.
+    """
+    a, b = _pair(n1, n2)
+    R, t = np.asarray(R, np.float64), np.asarray(t, np.float64).ravel()
+    t = t / np.linalg.norm(t)
+    if len(a) < MIN_ESSENTIAL_POINTS:
+        return R, t
+
+    def tangent(t: np.ndarray) -> np.ndarray:
+        helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
+        u = np.cross(t, helper)
+        u /= np.linalg.norm(u)
+        return np.stack([u, np.cross(t, u)], axis=1)  # (3, 2)
+
+    def apply(R: np.ndarray, t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R2 = _exp_so3(d[:3]) @ R
+        t2 = t + tangent(t) @ d[3:]
+        return R2, t2 / np.linalg.norm(t2)
+
+    def cost_of(R: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
+        r = sampson_error(essential_from_pose(R, t), a, b)
+        rho = np.where(np.abs(r) <= huber, r**2, huber * (2 * np.abs(r) - huber))
+        return float(rho.sum()), r
+
+    eps = 1e-7
+    lam = 1e-3
+    cost, r = cost_of(R, t)
+    for _ in range(iterations):
+        J = np.empty((len(a), 5))
+        for k in range(5):
+            d = np.zeros(5)
+            d[k] = eps
+            J[:, k] = (sampson_error(essential_from_pose(*apply(R, t, d)), a, b) - r) / eps
+        w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-300))
+        H = J.T @ (J * w[:, None])
+        g = J.T @ (w * r)
+        for _ in range(8):  # Levenberg-Marquardt damping
+            step = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            R_new, t_new = apply(R, t, step)
+            new_cost, r_new = cost_of(R_new, t_new)
+            if new_cost < cost:
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        else:
+            break
+        converged = cost - new_cost < 1e-10 * cost
+        R, t, cost, r = R_new, t_new, new_cost, r_new
+        if converged:
+            break
+    return R, t
+
+
+@dataclass
+class RotationFit:
+    """Best pure rotation ``R`` (camera2_R_camera1) and its per-point residual angle (rad)."""
+
+    R: np.ndarray
+    residual: np.ndarray  # (N,) angle between R @ ray1 and ray2
+
+
+def fit_rotation(n1: np.ndarray, n2: np.ndarray, mask: np.ndarray | None = None) -> RotationFit:
+    """Least-squares rotation between the bearing vectors of two views (Kabsch)."""
+    a, b = _pair(n1, n2)
+    r1, r2 = _rays(a), _rays(b)
+    use = np.ones(len(a), bool) if mask is None else np.asarray(mask, bool).ravel()
+    if use.sum() < 2:
+        return RotationFit(np.eye(3), np.full(len(a), np.inf))
+    H = r1[use].T @ r2[use]
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return RotationFit(R, _angle(r1 @ R.T, r2))
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    cross = np.linalg.norm(np.cross(u, v), axis=1)
+    return np.arctan2(cross, np.sum(u * v, axis=1))
+
+
+def parallax_angles(R: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """Rotation-compensated parallax (rad) per point: angle between ``R @ ray1`` and ``ray2``.
+
+    ``R`` is camera2_R_camera1. Pure rotation gives ~0 for every point.
+    """
+    a, b = _pair(n1, n2)
+    return _angle(_rays(a) @ np.asarray(R, np.float64).T, _rays(b))
+
+
+def rotation_compensated_flow(R: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """Per-point displacement (normalised units) left after rotating view 1's points by ``R``."""
+    a, b = _pair(n1, n2)
+    r = np.concatenate([a, np.ones((len(a), 1))], axis=1) @ np.asarray(R, np.float64).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = r[:, :2] / r[:, 2:3]
+    return np.linalg.norm(p - b, axis=1)
+
+
+def projection_matrix(camera_T_world: np.ndarray) -> np.ndarray:
+    """3x4 normalised projection matrix ``[R | t]`` of a 4x4 ``camera_T_world``."""
+    T = np.asarray(camera_T_world, np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"camera_T_world must have shape (4, 4), got {T.shape}")
+    return T[:3].copy()
+
+
+@dataclass
+class Triangulation:
+    """Triangulated world points with per-point validity and diagnostics."""
+
+    points: np.ndarray  # (N, 3) world coordinates (NaN where the solve failed)
+    valid: np.ndarray  # (N,) bool: in front of both cameras, small reprojection, enough parallax
+    reprojection_error: np.ndarray  # (N,) max over both views, normalised units
+    parallax: np.ndarray  # (N,) angle between the two viewing rays at the point, rad
+    depth: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) depth in view 1
+
+    @property
+    def num_valid(self) -> int:
+        return int(self.valid.sum())
+
+
+def triangulate(
+    P1: np.ndarray,
+    P2: np.ndarray,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    max_reprojection: float = 0.004,
+    min_parallax_deg: float = 0.5,
+    max_depth: float = np.inf,
+) -> Triangulation:
+    """Linear (DLT) triangulation of correspondences seen by ``P1``, ``P2`` (3x4 ``[R|t]``).
+
+    A point is ``valid`` when it lies in front of both cameras (and within ``max_depth``), its
+    reprojection error is below ``max_reprojection`` (normalised units = px / focal) in both
+    views, and the angle between its two viewing rays is at least ``min_parallax_deg``.
+    """
+    a, b = _pair(n1, n2)
+    P1, P2 = np.asarray(P1, np.float64), np.asarray(P2, np.float64)
+    if P1.shape != (3, 4) or P2.shape != (3, 4):
+        raise ValueError(f"P1 and P2 must have shape (3, 4), got {P1.shape} and {P2.shape}")
+    n = len(a)
+    if n == 0:
+        z = np.zeros(0)
+        return Triangulation(np.zeros((0, 3)), np.zeros(0, bool), z, z, z)
+    A = np.stack(
+        [
+            a[:, :1] * P1[2] - P1[0],
+            a[:, 1:2] * P1[2] - P1[1],
+            b[:, :1] * P2[2] - P2[0],
+            b[:, 1:2] * P2[2] - P2[1],
+        ],
+        axis=1,
+    )  # (N, 4, 4)
+    bad = ~np.all(np.isfinite(A.reshape(n, -1)), axis=1)
+    A[bad] = np.eye(4)
+    _, _, Vt = np.linalg.svd(A)
+    X = Vt[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pts = X[:, :3] / X[:, 3:4]
+    pts[bad] = np.nan
+    Xh = np.concatenate([pts, np.ones((n, 1))], axis=1)
+    c1, c2 = Xh @ P1.T, Xh @ P2.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e1 = np.linalg.norm(c1[:, :2] / c1[:, 2:3] - a, axis=1)
+        e2 = np.linalg.norm(c2[:, :2] / c2[:, 2:3] - b, axis=1)
+    err = np.maximum(e1, e2)
+    # camera centres in world: C = -R^T t
+    C1 = -P1[:, :3].T @ P1[:, 3]
+    C2 = -P2[:, :3].T @ P2[:, 3]
+    with np.errstate(invalid="ignore"):
+        parallax = _angle(pts - C1, pts - C2)
+        valid = (
+            np.isfinite(err)
+            & (c1[:, 2] > 0)
+            & (c2[:, 2] > 0)
+            & (c1[:, 2] < max_depth)
+            & (c2[:, 2] < max_depth)
+            & (err < max_reprojection)
+            & (parallax >= np.deg2rad(min_parallax_deg))
+        )
+    return Triangulation(pts, valid, err, parallax, c1[:, 2].copy())

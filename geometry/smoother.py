@@ -1,0 +1,207 @@
+"""A gtsam fixed-lag smoother over keyframe poses and the landmarks they observe.
+
+Variables are keyframe poses ``x<k>`` (``world_T_camera``) and landmarks ``l<id>`` (world
+points); each observation is a ``GenericProjectionFactorCal3_S2`` with a robust (Huber or
+Cauchy) pixel noise. The first keyframe gets a tight prior (gauge) and the second a range
+factor to the first (scale), so the whole window keeps the scale of the first baseline; older
+keyframes and the landmarks seen only by them are marginalised by
+``gtsam.BatchFixedLagSmoother`` (Levenberg-Marquardt), which keeps memory bounded.
+
+Keyframe keys double as the smoother's timestamps (the lag is counted in keyframes). A factor
+touching a marginalised key would raise ``IndeterminantLinearSystemException``: observations of
+landmarks that are gone are ignored (see :meth:`KeyframeSmoother.has_landmark`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+__all__ = ["KeyframeSmoother", "SmootherConfig"]
+
+
+@dataclass
+class SmootherConfig:
+    """Settings of :class:`KeyframeSmoother`."""
+
+    lag_keyframes: int = 8  # keyframes kept in the optimisation window
+    pixel_sigma: float = 1.0  # observation noise, px
+    robust: str = "huber"  # "huber" | "cauchy" | "none"
+    robust_k: float = 1.5  # kernel width in sigmas
+    prior_sigma: float = 1e-4  # first-keyframe prior (rad and map units)
+    scale_sigma: float = 1e-3  # first-baseline range factor, map units
+    odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
+    odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
+    iterations: int = 10
+
+
+def _X(k: int) -> int:
+    return gtsam.symbol("x", int(k))
+
+
+def _L(i: int) -> int:
+    return gtsam.symbol("l", int(i))
+
+
+class KeyframeSmoother:
+    """Queue keyframes, landmarks and observations, then :meth:`update` once per keyframe."""
+
+    def __init__(self, focal: float, config: SmootherConfig | None = None):
+        if not focal > 0:
+            raise ValueError(f"focal must be > 0 (pixels), got {focal}")
+        self.config = cfg = config or SmootherConfig()
+        if cfg.lag_keyframes < 2:
+            raise ValueError(f"lag_keyframes must be >= 2, got {cfg.lag_keyframes}")
+        self.focal = float(focal)
+        self._K = gtsam.Cal3_S2(self.focal, self.focal, 0.0, 0.0, 0.0)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(cfg.iterations)
+        self._smoother = gtsam.BatchFixedLagSmoother(cfg.lag_keyframes - 0.5, params)
+        base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
+        if cfg.robust == "huber":
+            est = gtsam.noiseModel.mEstimator.Huber.Create(cfg.robust_k)
+            self._pix_noise = gtsam.noiseModel.Robust.Create(est, base)
+        elif cfg.robust == "cauchy":
+            est = gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.robust_k)
+            self._pix_noise = gtsam.noiseModel.Robust.Create(est, base)
+        elif cfg.robust == "none":
+            self._pix_noise = base
+        else:
+            raise ValueError(f"robust must be 'huber', 'cauchy' or 'none', got {cfg.robust!r}")
+        self._graph = gtsam.NonlinearFactorGraph()
+        self._values = gtsam.Values()
+        self._stamps: dict[int, float] = {}
+        self._estimate = gtsam.Values()
+        self._kf_live: set[int] = set()
+        self._lm_live: set[int] = set()
+        self._lm_ever: set[int] = set()
+        self._kf_pending: dict[int, np.ndarray] = {}
+        self._lm_pending: set[int] = set()
+
+    # ------------------------------------------------------------------ queries
+    def has_keyframe(self, key: int) -> bool:
+        """Keyframe is in the window (or queued)."""
+        return key in self._kf_live or key in self._kf_pending
+
+    def has_landmark(self, lid: int) -> bool:
+        """Landmark is in the window (or queued); False once marginalised."""
+        return lid in self._lm_live or lid in self._lm_pending
+
+    def was_marginalized(self, lid: int) -> bool:
+        return lid in self._lm_ever and not self.has_landmark(lid)
+
+    def pose(self, key: int) -> np.ndarray | None:
+        if key in self._kf_live:
+            return self._estimate.atPose3(_X(key)).matrix()
+        return self._kf_pending.get(key)
+
+    def keyframe_poses(self) -> dict[int, np.ndarray]:
+        """Smoothed ``world_T_camera`` of every keyframe in the window."""
+        return {k: self._estimate.atPose3(_X(k)).matrix() for k in self._kf_live}
+
+    def landmarks(self) -> dict[int, np.ndarray]:
+        """Smoothed world point of every landmark in the window."""
+        return {i: np.asarray(self._estimate.atPoint3(_L(i))) for i in self._lm_live}
+
+    # ------------------------------------------------------------------ building
+    def add_keyframe(
+        self,
+        key: int,
+        pose: np.ndarray,
+        prior: bool = False,
+        scale_from: int | None = None,
+        odometry_from: int | None = None,
+    ) -> None:
+        """Queue keyframe ``key`` with initial ``world_T_camera`` ``pose``.
+
+        ``prior``: fix it (gauge). ``scale_from``: a tight range factor to that keyframe, fixing
+        the scale to the current distance. ``odometry_from``: a weak between factor from that
+        keyframe (its current estimate to ``pose``) so the window never becomes singular.
+        """
+        cfg = self.config
+        pose = np.asarray(pose, np.float64)
+        if pose.shape != (4, 4):
+            raise ValueError(f"pose must have shape (4, 4), got {pose.shape}")
+        if self.has_keyframe(key):
+            raise ValueError(f"keyframe {key} was already added")
+        P = gtsam.Pose3(pose)
+        self._values.insert(_X(key), P)
+        self._stamps[_X(key)] = float(key)
+        self._kf_pending[key] = pose
+        if prior:
+            noise = gtsam.noiseModel.Isotropic.Sigma(6, cfg.prior_sigma)
+            self._graph.add(gtsam.PriorFactorPose3(_X(key), P, noise))
+        for other, kind in ((scale_from, "scale"), (odometry_from, "odometry")):
+            if other is None:
+                continue
+            ref = self.pose(other)
+            if ref is None:
+                raise ValueError(f"{kind} reference keyframe {other} is not in the window")
+            rel = np.linalg.inv(ref) @ pose
+            dist = float(np.linalg.norm(rel[:3, 3]))
+            if kind == "scale":
+                noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.scale_sigma)
+                self._graph.add(gtsam.RangeFactorPose3(_X(other), _X(key), dist, noise))
+            else:
+                ts = cfg.odometry_trans_sigma * dist + 0.01
+                sig = np.array([cfg.odometry_rot_sigma] * 3 + [ts] * 3)
+                noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+                self._graph.add(
+                    gtsam.BetweenFactorPose3(_X(other), _X(key), gtsam.Pose3(rel), noise)
+                )
+
+    def add_landmark(
+        self, lid: int, point: np.ndarray, observations: list[tuple[int, np.ndarray]]
+    ) -> bool:
+        """Queue landmark ``lid`` at world ``point`` with its ``(keyframe, normalised xy)``.
+
+        Needs two observations by keyframes in the window; returns False (nothing queued)
+        otherwise or when the landmark exists already.
+        """
+        if self.has_landmark(lid):
+            return False
+        obs = [(k, uv) for k, uv in observations if self.has_keyframe(k)]
+        if len({k for k, _ in obs}) < 2:
+            return False
+        point = np.asarray(point, np.float64).reshape(3)
+        if not np.all(np.isfinite(point)):
+            return False
+        self._values.insert(_L(lid), gtsam.Point3(point))
+        self._lm_pending.add(lid)
+        self._lm_ever.add(lid)
+        self._stamps[_L(lid)] = float(max(k for k, _ in obs))
+        for k, uv in obs:
+            self._add_projection(k, lid, uv)
+        return True
+
+    def add_observation(self, key: int, lid: int, uv: np.ndarray) -> bool:
+        """Queue an observation (normalised xy) of an existing landmark by keyframe ``key``."""
+        if not (self.has_landmark(lid) and self.has_keyframe(key)):
+            return False
+        self._add_projection(key, lid, uv)
+        self._stamps[_L(lid)] = max(self._stamps.get(_L(lid), 0.0), float(key))
+        return True
+
+    def _add_projection(self, key: int, lid: int, uv: np.ndarray) -> None:
+        m = np.asarray(uv, np.float64).reshape(2) * self.focal
+        self._graph.add(
+            gtsam.GenericProjectionFactorCal3_S2(m, self._pix_noise, _X(key), _L(lid), self._K)
+        )
+
+    # ------------------------------------------------------------------ solving
+    def update(self) -> None:
+        """Optimise the window with everything queued; marginalise what fell out of the lag.
+
+        Raises ``RuntimeError`` (gtsam's exceptions) when the system is degenerate.
+        """
+        graph, values, stamps = self._graph, self._values, self._stamps
+        self._graph, self._values, self._stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        self._smoother.update(graph, values, stamps)
+        self._estimate = self._smoother.calculateEstimate()
+        keys = set(self._estimate.keys())
+        self._kf_live = {k for k in self._kf_live | set(self._kf_pending) if _X(k) in keys}
+        self._lm_live = {i for i in self._lm_live | self._lm_pending if _L(i) in keys}
+        self._kf_pending.clear()
+        self._lm_pending.clear()

@@ -1,0 +1,562 @@
+"""Monocular odometry on persistent tracks: initialisation, PnP tracking, keyframes, smoothing.
+
+``Odometry.update`` takes one frame's tracks (persistent ids, pixels, undistorted normalised
+coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. The map scale is
+set once by the first baseline (unit length) and carried by the landmarks: every later pose
+comes from PnP against triangulated points, and the keyframes are refined by the gtsam
+fixed-lag smoother of :mod:`geometry.smoother`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from geometry import epipolar
+from geometry.smoother import KeyframeSmoother, SmootherConfig
+
+__all__ = ["Odometry", "OdometryConfig", "OdometryResult"]
+
+
+@dataclass
+class OdometryConfig:
+    """Thresholds of the odometry; pixel values are at the camera's focal length."""
+
+    ransac_threshold_px: float = 1.0  # essential-matrix inlier threshold
+    pnp_threshold_px: float = 2.0  # PnP RANSAC inlier threshold
+    outlier_threshold_px: float = 3.0  # landmark reprojection error that flags a track
+    init_min_parallax_deg: float = 1.5  # median rotation-compensated parallax to initialise
+    init_min_landmarks: int = 40  # triangulated points needed to accept an initialisation
+    init_max_frames: int = 60  # frames kept while waiting for parallax
+    keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
+    keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain
+    keyframe_max_gap: int = 20  # frames between keyframes at most (when moving)
+    triangulation_parallax_deg: float = 0.75  # least ray angle of a new landmark
+    triangulation_max_error_px: float = 2.0
+    min_pnp_points: int = 12  # fewer 2-D/3-D inliers means "lost"
+    min_tracks: int = 15  # fewer tracks means "lost"
+    stationary_flow_px: float = 1.0  # median flow vs last keyframe below this: stationary
+    rotation_parallax_px: float = 1.0  # rotation-only residual below this (and turning): rotation
+    rotation_min_deg: float = 0.5
+    use_smoother: bool = True
+    smoother: SmootherConfig = field(default_factory=SmootherConfig)
+
+
+@dataclass
+class OdometryResult:
+    """What :meth:`Odometry.update` returns for one frame."""
+
+    pose: np.ndarray  # (4,4) world_T_camera
+    inliers: np.ndarray  # (N,) bool per input track; False = geometric outlier
+    is_keyframe: bool
+    state: str  # "initializing" | "tracking" | "stationary" | "rotation" | "lost"
+    landmark_ids: np.ndarray  # (M,) int64
+    landmarks: np.ndarray  # (M,3) float64 world points
+    num_inliers: int
+    message: str
+    timings_ms: dict[str, float]
+
+
+@dataclass
+class _Frame:
+    timestamp: float
+    pose: np.ndarray  # world_T_camera at the time of the update
+    keyframe: int | None = None  # keyframe key when it is one
+    ref: int | None = None  # keyframe key the relative pose refers to
+    rel: np.ndarray | None = None  # ref_T_camera
+
+
+@dataclass
+class _Keyframe:
+    frame: int
+    pose: np.ndarray  # world_T_camera, updated by the smoother
+    ids: np.ndarray  # observed track ids (inliers)
+    normalized: np.ndarray  # (M,2)
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def _angle_deg(R: np.ndarray) -> float:
+    return float(np.rad2deg(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+def _match(ids_a: np.ndarray, ids_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``ia, ib`` with ``ids_a[ia] == ids_b[ib]``."""
+    _, ia, ib = np.intersect1d(ids_a, ids_b, assume_unique=True, return_indices=True)
+    return ia, ib
+
+
+class Odometry:
+    """Frame-by-frame monocular odometry; see the module docstring."""
+
+    def __init__(self, camera, config: OdometryConfig | None = None):
+        self.camera = camera
+        self.config = config or OdometryConfig()
+        K = np.asarray(camera.K, dtype=np.float64)
+        self.focal = float(0.5 * (K[0, 0] + K[1, 1]))
+        self._Kn = np.diag([self.focal, self.focal, 1.0])  # PnP on normalised * focal
+        self._frames: list[_Frame] = []
+        self._keyframes: dict[int, _Keyframe] = {}
+        self._next_kf = 0
+        self._landmarks: dict[int, np.ndarray] = {}  # track id -> world point
+        self._state = "initializing"
+        self._init_kf: int | None = None
+        self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_pose = np.eye(4)
+        self._smoother: KeyframeSmoother | None = None
+        self._scale_hint: float | None = None  # metres per second of the lost map
+        self._reinit_note = ""
+
+    # ------------------------------------------------------------------ public API
+    def update(
+        self,
+        timestamp: float,
+        track_ids: np.ndarray,
+        pixels: np.ndarray,
+        normalized: np.ndarray,
+    ) -> OdometryResult:
+        """Process one frame's tracks; see :class:`OdometryResult`."""
+        ids, px, nrm = self._check(track_ids, pixels, normalized)
+        t0 = time.perf_counter()
+        timings: dict[str, float] = {}
+        inliers = np.all(np.isfinite(nrm), axis=1)
+        # epipolar outlier mask against the previous frame
+        if self._prev is not None:
+            ia, ib = _match(self._prev[0], ids)
+            tic = time.perf_counter()
+            if len(ia) >= epipolar.MIN_ESSENTIAL_POINTS:
+                ess = epipolar.estimate_essential(
+                    self._prev[1][ia], nrm[ib], self.config.ransac_threshold_px, self.focal
+                )
+                if ess.success:
+                    inliers[ib[~ess.inliers]] = False
+            timings["essential"] = 1e3 * (time.perf_counter() - tic)
+        index = len(self._frames)
+        if self._state in ("initializing",) or self._init_kf is None:
+            result = self._initialize(index, timestamp, ids, nrm, inliers, timings)
+        else:
+            result = self._track(index, timestamp, ids, nrm, inliers, timings)
+        self._prev = (ids[result.inliers], nrm[result.inliers])
+        self._last_pose = result.pose
+        timings["total"] = 1e3 * (time.perf_counter() - t0)
+        result.timings_ms = timings
+        return result
+
+    def trajectory(self):
+        """Best (smoothed) ``world_T_camera`` of every frame so far."""
+        from geometry.trajectory import Trajectory
+
+        poses = np.stack([self._frame_pose(f) for f in self._frames]) if self._frames else None
+        stamps = np.array([f.timestamp for f in self._frames], dtype=np.float64)
+        if poses is None:
+            poses = np.zeros((0, 4, 4))
+        return Trajectory(stamps, poses)
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    # ------------------------------------------------------------------ input checks
+    @staticmethod
+    def _check(track_ids, pixels, normalized) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ids = np.asarray(track_ids)
+        if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
+            raise ValueError(
+                f"track_ids must be a 1-D integer array, got shape {ids.shape} dtype {ids.dtype}"
+            )
+        n = len(ids)
+        px = np.asarray(pixels, dtype=np.float64)
+        nrm = np.asarray(normalized, dtype=np.float64)
+        for name, arr in (("pixels", px), ("normalized", nrm)):
+            if arr.shape != (n, 2):
+                raise ValueError(
+                    f"{name} must have shape ({n}, 2) to match track_ids, got {arr.shape}"
+                )
+        if len(np.unique(ids)) != n:
+            raise ValueError("track_ids must be unique within a frame; pass one entry per track")
+        return ids.astype(np.int64), px, nrm
+
+    # ------------------------------------------------------------------ poses
+    def _frame_pose(self, f: _Frame) -> np.ndarray:
+        if f.keyframe is not None and f.keyframe in self._keyframes:
+            return self._keyframes[f.keyframe].pose.copy()
+        if f.ref is not None and f.ref in self._keyframes and f.rel is not None:
+            return self._keyframes[f.ref].pose @ f.rel
+        return f.pose.copy()
+
+    def _add_frame(self, timestamp: float, pose: np.ndarray, ref: int | None) -> _Frame:
+        rel = None
+        if ref is not None:
+            rel = _inv(self._keyframes[ref].pose) @ pose
+        f = _Frame(timestamp, pose.copy(), None, ref, rel)
+        self._frames.append(f)
+        return f
+
+    def _new_keyframe(self, index: int, pose: np.ndarray, ids: np.ndarray, nrm: np.ndarray) -> int:
+        key = self._next_kf
+        self._next_kf += 1
+        self._keyframes[key] = _Keyframe(index, pose.copy(), ids.copy(), nrm.copy())
+        self._frames[index].keyframe = key
+        window = self.config.smoother.lag_keyframes + 2
+        for old in [k for k in self._keyframes if k < key - 10 * window]:
+            kf = self._keyframes[old]  # keep only the pose of old keyframes
+            kf.ids, kf.normalized = kf.ids[:0], kf.normalized[:0]
+        return key
+
+    def _last_keyframe(self) -> _Keyframe:
+        return self._keyframes[self._next_kf - 1]
+
+    def _result(self, pose, inliers, is_kf, state, message, timings) -> OdometryResult:
+        self._state = state
+        lids = np.fromiter(self._landmarks.keys(), dtype=np.int64, count=len(self._landmarks))
+        pts = np.stack([self._landmarks[i] for i in lids]) if len(lids) else np.zeros((0, 3))
+        return OdometryResult(
+            pose.copy(), inliers, is_kf, state, lids, pts, int(inliers.sum()), message, timings
+        )
+
+    # ------------------------------------------------------------------ initialisation
+    def _initialize(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
+        cfg = self.config
+        if self._init_kf is None:
+            pose = self._last_pose.copy()
+            self._add_frame(timestamp, pose, None)
+            self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+            note = self._reinit_note or "first keyframe; waiting for parallax"
+            return self._result(pose, inliers, True, "initializing", note, timings)
+        kf = self._keyframes[self._init_kf]
+        ia, ib = _match(kf.ids, ids)
+        keep = inliers[ib]
+        ia, ib = ia[keep], ib[keep]
+        if len(ib) < cfg.min_tracks:
+            return self._restart_init(index, timestamp, ids, nrm, inliers, timings, len(ib))
+        n1, n2 = kf.normalized[ia], nrm[ib]
+        rot = epipolar.fit_rotation(n1, n2)
+        flow = np.median(np.linalg.norm(n1 - n2, axis=1)) * self.focal
+        residual = np.median(rot.residual) * self.focal
+        # pose while waiting: rotation only about the keyframe (never invented translation)
+        pose = kf.pose.copy()
+        if flow >= cfg.stationary_flow_px:
+            pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
+        f = self._add_frame(timestamp, pose, None)
+        self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
+        self._pending = self._pending[-cfg.init_max_frames :]
+        parallax_deg = np.rad2deg(residual / self.focal)
+        if parallax_deg < cfg.init_min_parallax_deg:
+            what = "stationary" if flow < cfg.stationary_flow_px else "rotation-only so far"
+            msg = (
+                f"initializing: {what}, parallax {parallax_deg:.2f} deg"
+                f" of {cfg.init_min_parallax_deg}"
+            )
+            return self._result(pose, inliers, False, "initializing", msg, timings)
+        tic = time.perf_counter()
+        ess = epipolar.estimate_essential(n1, n2, cfg.ransac_threshold_px, self.focal)
+        if not ess.success:
+            return self._result(pose, inliers, False, "initializing", ess.message, timings)
+        rel = epipolar.recover_pose(
+            ess.E, n1, n2, ess.inliers, inlier_threshold=cfg.ransac_threshold_px / self.focal * 2
+        )
+        timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
+        if not rel.success:
+            return self._result(pose, inliers, False, "initializing", rel.message, timings)
+        scale, scale_note = self._init_scale(timestamp, kf)
+        T21 = rel.T
+        T21[:3, 3] *= scale
+        P1 = np.eye(4)[:3]
+        tri = epipolar.triangulate(
+            P1,
+            T21[:3],
+            n1,
+            n2,
+            cfg.triangulation_max_error_px / self.focal,
+            cfg.triangulation_parallax_deg,
+        )
+        good = tri.valid & rel.inliers
+        if good.sum() < cfg.init_min_landmarks:
+            msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
+            return self._result(pose, inliers, False, "initializing", msg, timings)
+        # accept: current frame becomes keyframe 2 of the new map
+        pose = kf.pose @ _inv(T21)
+        f.pose = pose
+        outl = np.ones(len(ids), bool)
+        outl[ib[~rel.inliers]] = False
+        inliers &= outl
+        pts_w = tri.points[good] @ kf.pose[:3, :3].T + kf.pose[:3, 3]
+        for tid, X in zip(kf.ids[ia[good]], pts_w, strict=True):
+            self._landmarks[int(tid)] = X
+        key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        self._start_smoother(self._init_kf, key)
+        self._resolve_pending(index)
+        self._pending = []
+        self._state = "tracking"
+        msg = (
+            f"initialised: {int(good.sum())} landmarks, parallax {parallax_deg:.2f} deg{scale_note}"
+        )
+        self._reinit_note = ""
+        return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+
+    def _restart_init(self, index, timestamp, ids, nrm, inliers, timings, n) -> OdometryResult:
+        pose = self._last_pose.copy()
+        self._add_frame(timestamp, pose, None)
+        self._pending = []
+        self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        msg = f"initializing: only {n} tracks left since the first keyframe; new first keyframe"
+        return self._result(pose, inliers, True, "initializing", msg, timings)
+
+    def _init_scale(self, timestamp: float, kf: _Keyframe) -> tuple[float, str]:
+        if self._scale_hint is None:
+            return 1.0, ""
+        dt = timestamp - self._frames[kf.frame].timestamp
+        scale = self._scale_hint * dt
+        if not np.isfinite(scale) or scale <= 0:
+            return 1.0, "; scale NOT aligned to the previous map"
+        return float(scale), "; scale aligned to the previous map by its last speed"
+
+    def _resolve_pending(self, kf_frame: int) -> None:
+        """Give the frames seen while initialising a PnP pose against the new landmarks."""
+        for index, ids, nrm in self._pending:
+            if index == kf_frame:
+                continue
+            ok, pose, _ = self._pnp(ids, nrm, self._frames[index].pose)
+            f = self._frames[index]
+            if ok:
+                f.pose = pose
+                f.ref = self._init_kf
+                f.rel = _inv(self._keyframes[self._init_kf].pose) @ pose
+
+    # ------------------------------------------------------------------ tracking
+    def _pnp(self, ids, nrm, guess) -> tuple[bool, np.ndarray, np.ndarray]:
+        """PnP against the landmarks; returns (ok, world_T_camera, inlier mask over ids)."""
+        cfg = self.config
+        has = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
+        mask = np.zeros(len(ids), bool)
+        if has.sum() < max(cfg.min_pnp_points, 6):
+            return False, guess, mask
+        idx = np.flatnonzero(has)
+        X = np.stack([self._landmarks[int(i)] for i in ids[idx]])
+        x = nrm[idx] * self.focal
+        try:
+            ok, rvec, tvec, inl = cv2.solvePnPRansac(
+                X,
+                x,
+                self._Kn,
+                None,
+                iterationsCount=200,
+                reprojectionError=cfg.pnp_threshold_px,
+                confidence=0.999,
+                flags=cv2.SOLVEPNP_EPNP,
+            )
+        except cv2.error:
+            return False, guess, mask
+        if not ok or inl is None or len(inl) < cfg.min_pnp_points:
+            return False, guess, mask
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(X[inl], x[inl], self._Kn, None, rvec, tvec)
+        R = cv2.Rodrigues(rvec)[0]
+        cTw = np.eye(4)
+        cTw[:3, :3], cTw[:3, 3] = R, tvec.ravel()
+        proj = X @ R.T + tvec.ravel()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] * self.focal - x, axis=1)
+        good = (proj[:, 2] > 0) & (err < cfg.outlier_threshold_px)
+        if good.sum() < cfg.min_pnp_points:
+            return False, guess, mask
+        mask[idx[~good]] = False
+        mask[idx[good]] = True
+        return True, _inv(cTw), mask
+
+    def _track(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
+        cfg = self.config
+        kf = self._last_keyframe()
+        tic = time.perf_counter()
+        ok, pose, pnp_in = self._pnp(ids[inliers], nrm[inliers], self._last_pose)
+        timings["pnp"] = 1e3 * (time.perf_counter() - tic)
+        sel = np.flatnonzero(inliers)
+        has = np.array([int(i) in self._landmarks for i in ids[sel]], dtype=bool)
+        if ok:
+            inliers[sel[has & ~pnp_in]] = False  # landmark reprojection outliers
+        ia, ib = _match(kf.ids, ids)
+        ib_ok = inliers[ib]
+        ia, ib = ia[ib_ok], ib[ib_ok]
+        if len(ib) < cfg.min_tracks and not ok:
+            return self._lost(index, timestamp, ids, nrm, inliers, timings, len(ib))
+        n1, n2 = kf.normalized[ia], nrm[ib]
+        flow = float(np.median(np.linalg.norm(n1 - n2, axis=1)) * self.focal) if len(ib) else 0.0
+        rot = epipolar.fit_rotation(n1, n2) if len(ib) >= 3 else None
+        rot_resid = float(np.median(rot.residual) * self.focal) if rot is not None else np.inf
+        if len(ib) >= cfg.min_tracks and flow < cfg.stationary_flow_px:
+            self._add_frame(timestamp, kf.pose, self._next_kf - 1)
+            msg = f"stationary: median flow {flow:.2f} px vs keyframe"
+            return self._result(kf.pose, inliers, False, "stationary", msg, timings)
+        rotating = (
+            rot is not None
+            and rot_resid < cfg.rotation_parallax_px
+            and _angle_deg(rot.R) > cfg.rotation_min_deg
+        )
+        if not ok:
+            if rotating:
+                pose = kf.pose.copy()
+                pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
+                self._add_frame(timestamp, pose, self._next_kf - 1)
+                msg = "rotation only: PnP failed, rotation about the keyframe centre"
+                return self._result(pose, inliers, False, "rotation", msg, timings)
+            return self._lost(index, timestamp, ids, nrm, inliers, timings, int(has.sum()))
+        state = "rotation" if rotating else "tracking"
+        self._add_frame(timestamp, pose, self._next_kf - 1)
+        # keyframe decision
+        R_rel = pose[:3, :3].T @ kf.pose[:3, :3]  # camera_R_keyframe
+        parallax = (
+            float(np.rad2deg(np.median(epipolar.parallax_angles(R_rel, n1, n2))))
+            if len(ib)
+            else 0.0
+        )
+        kf_lms = np.array([int(i) in self._landmarks for i in kf.ids], dtype=bool)
+        still = np.isin(kf.ids[kf_lms], ids[inliers]).mean() if kf_lms.any() else 0.0
+        gap = index - kf.frame
+        make_kf = not rotating and (
+            parallax >= cfg.keyframe_parallax_deg
+            or still < cfg.keyframe_track_ratio
+            or gap >= cfg.keyframe_max_gap
+        )
+        msg = f"{state}: {int(pnp_in.sum())} PnP inliers, parallax {parallax:.2f} deg"
+        if not make_kf:
+            return self._result(pose, inliers, False, state, msg, timings)
+        key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        tic = time.perf_counter()
+        new = self._triangulate_new(key)
+        timings["triangulation"] = 1e3 * (time.perf_counter() - tic)
+        tic = time.perf_counter()
+        smsg = self._smooth(key, new)
+        timings["smoother"] = 1e3 * (time.perf_counter() - tic)
+        pose = self._keyframes[key].pose
+        self._frames[index].pose = pose.copy()
+        msg += f"; keyframe {key}, {len(new)} new landmarks{smsg}"
+        return self._result(pose, inliers, True, state, msg, timings)
+
+    def _triangulate_new(self, key: int) -> list[int]:
+        """Triangulate tracks of keyframe ``key`` without a landmark from their oldest view."""
+        cfg = self.config
+        kf = self._keyframes[key]
+        todo = np.array([int(i) not in self._landmarks for i in kf.ids], dtype=bool)
+        new: list[int] = []
+        window = [k for k in sorted(self._keyframes) if k < key and len(self._keyframes[k].ids)]
+        window = window[-cfg.smoother.lag_keyframes :]
+        P2 = _inv(kf.pose)[:3]
+        for k in window:
+            if not todo.any():
+                break
+            old = self._keyframes[k]
+            ia, ib = _match(old.ids, kf.ids)
+            keep = todo[ib]
+            ia, ib = ia[keep], ib[keep]
+            if len(ib) == 0:
+                continue
+            tri = epipolar.triangulate(
+                _inv(old.pose)[:3],
+                P2,
+                old.normalized[ia],
+                kf.normalized[ib],
+                cfg.triangulation_max_error_px / self.focal,
+                cfg.triangulation_parallax_deg,
+            )
+            for j in np.flatnonzero(tri.valid):
+                tid = int(kf.ids[ib[j]])
+                self._landmarks[tid] = tri.points[j]
+                new.append(tid)
+                todo[ib[j]] = False
+        return new
+
+    # ------------------------------------------------------------------ smoothing
+    def _start_smoother(self, first: int, second: int) -> None:
+        if not self.config.use_smoother:
+            self._smoother = None
+            return
+        self._smoother = KeyframeSmoother(self.focal, self.config.smoother)
+        a, b = self._keyframes[first], self._keyframes[second]
+        self._smoother.add_keyframe(first, a.pose, prior=True)
+        self._smoother.add_keyframe(second, b.pose, scale_from=first)
+        ia, ib = _match(a.ids, b.ids)
+        for i, j in zip(ia, ib, strict=True):
+            tid = int(a.ids[i])
+            if tid in self._landmarks:
+                self._smoother.add_landmark(
+                    tid, self._landmarks[tid], [(first, a.normalized[i]), (second, b.normalized[j])]
+                )
+        self._run_smoother()
+
+    def _smooth(self, key: int, new: list[int]) -> str:
+        sm = self._smoother
+        if sm is None:
+            return ""
+        kf = self._keyframes[key]
+        prev = key - 1
+        sm.add_keyframe(key, kf.pose, odometry_from=prev if sm.has_keyframe(prev) else None)
+        newset = set(new)
+        window = [k for k in sorted(self._keyframes) if k < key and sm.has_keyframe(k)]
+        for tid, uv in zip(kf.ids, kf.normalized, strict=True):
+            tid = int(tid)
+            if tid in newset:
+                obs = []
+                for k in window:
+                    old = self._keyframes[k]
+                    hit = np.flatnonzero(old.ids == tid)
+                    if len(hit):
+                        obs.append((k, old.normalized[hit[0]]))
+                obs.append((key, uv))
+                sm.add_landmark(tid, self._landmarks[tid], obs)
+            elif sm.has_landmark(tid):
+                sm.add_observation(key, tid, uv)
+        return self._run_smoother()
+
+    def _run_smoother(self) -> str:
+        sm = self._smoother
+        try:
+            sm.update()
+        except RuntimeError as exc:
+            self._smoother = None
+            return f"; smoother failed ({str(exc).splitlines()[0][:80]}), continuing without it"
+        for k, pose in sm.keyframe_poses().items():
+            if k in self._keyframes:
+                self._keyframes[k].pose = pose
+        alive = sm.landmarks()
+        for tid in list(self._landmarks):
+            if tid in alive:
+                self._landmarks[tid] = alive[tid]
+            elif sm.was_marginalized(tid):
+                del self._landmarks[tid]
+        return ""
+
+    # ------------------------------------------------------------------ lost
+    def _lost(self, index, timestamp, ids, nrm, inliers, timings, n) -> OdometryResult:
+        pose = self._last_pose.copy()
+        self._scale_hint = self._speed()
+        self._landmarks = {}
+        self._smoother = None
+        self._init_kf = None
+        self._pending = []
+        self._add_frame(timestamp, pose, None)
+        self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        msg = f"tracking lost: {n} usable tracks; reinitialising from this frame"
+        self._reinit_note = "reinitialising after tracking loss"
+        return self._result(pose, inliers, True, "lost", msg, timings)
+
+    def _speed(self) -> float | None:
+        keys = sorted(self._keyframes)[-6:]
+        if len(keys) < 2:
+            return None
+        a, b = self._keyframes[keys[0]], self._keyframes[keys[-1]]
+        dt = self._frames[b.frame].timestamp - self._frames[a.frame].timestamp
+        dist = sum(
+            np.linalg.norm(self._keyframes[k2].pose[:3, 3] - self._keyframes[k1].pose[:3, 3])
+            for k1, k2 in zip(keys[:-1], keys[1:], strict=True)
+        )
+        return float(dist / dt) if dt > 0 else None
