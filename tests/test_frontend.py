@@ -1,0 +1,154 @@
+"""Frontend mechanics (KLT tracker, tiny images): ids, ages, re-detection, bad frames."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry.camera import PinholeCamera
+from tracker.klt import KLTTracker
+from vo_front.errors import VoFrontError
+from vo_front.frontend import Frontend, FrontendConfig
+from vo_front.redetect import RedetectConfig
+
+
+@dataclass
+class _Result:
+    pose: np.ndarray
+    inliers: np.ndarray
+    is_keyframe: bool = False
+    state: str = "tracking"
+    landmark_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    landmarks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    num_inliers: int = 0
+    message: str = ""
+    timings_ms: dict = field(default_factory=dict)
+
+
+class RecordingOdometry:
+    """Test double: records what the front-end hands over, flags chosen ids as outliers."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.outlier_ids: set[int] = set()
+
+    def update(self, timestamp, track_ids, pixels, normalized):
+        self.calls.append((timestamp, track_ids, pixels, normalized))
+        inl = np.array([i not in self.outlier_ids for i in track_ids.tolist()], bool)
+        return _Result(
+            pose=np.eye(4),
+            inliers=inl,
+            num_inliers=int(inl.sum()),
+            state="tracking" if len(track_ids) else "lost",
+            timings_ms={"geometry": 0.5},
+        )
+
+
+def _world(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 255, (60, 80)).astype(np.uint8)
+    img = cv2.resize(img, (320, 240), interpolation=cv2.INTER_CUBIC)
+    return cv2.GaussianBlur(img, (3, 3), 0)
+
+
+CAM = PinholeCamera(160, 120, 100.0, 100.0, 79.5, 59.5)
+
+
+def _frontend(target: int = 150) -> tuple[Frontend, RecordingOdometry]:
+    odo = RecordingOdometry()
+    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=target))
+    return Frontend(CAM, cfg, tracker=KLTTracker(), odometry=odo), odo
+
+
+def test_track_ids_persist_with_ages_and_velocity():
+    world = _world()
+    fe, odo = _frontend()
+    frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(6)]
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    first = results[0]
+    assert len(first.tracks) > 50 and (first.tracks.status == "new").all()
+    assert (first.tracks.age == 1).all()
+    last = results[-1]
+    kept = np.isin(first.tracks.ids, last.tracks.ids)
+    assert kept.mean() > 0.8  # most tracks survive a 2 px/frame pan
+    old = last.tracks.age == 6
+    assert old.sum() >= 0.8 * len(first.tracks)
+    assert np.isin(last.tracks.ids[old], first.tracks.ids).all()
+    # Image moves left by 2 px per frame: tracked points too, to within LK accuracy.
+    tracked = last.tracks.status == "tracked"
+    np.testing.assert_allclose(np.median(last.tracks.velocity[tracked], axis=0), [-2, 0], atol=0.1)
+    # Position of a persistent id moved by 10 px over 5 frames.
+    i0 = {int(i): p for i, p in zip(first.tracks.ids, first.tracks.pixels, strict=True)}
+    d = np.array(
+        [p - i0[int(i)] for i, p in zip(last.tracks.ids[old], last.tracks.pixels[old], strict=True)]
+    )
+    np.testing.assert_allclose(np.median(d, axis=0), [-10, 0], atol=0.3)
+    # Odometry got ids, pixels and the normalised coordinates of all live tracks.
+    ts, ids, px, nrm = odo.calls[-1]
+    assert ts == pytest.approx(0.5)
+    np.testing.assert_array_equal(np.sort(ids), np.sort(last.tracks.ids))
+    np.testing.assert_allclose(nrm, (px - [79.5, 59.5]) / 100.0, atol=1e-6)
+    np.testing.assert_allclose(
+        last.tracks.normalized, (last.tracks.pixels - [79.5, 59.5]) / 100.0, atol=1e-6
+    )
+    for key in ("prepare", "track", "redetect", "odometry", "geometry", "total"):
+        assert key in last.timings_ms
+
+
+def test_redetection_fills_region_whose_tracks_were_lost():
+    world = _world(1)
+    fe, odo = _frontend(target=200)
+    r0 = fe.process(world[40:160, 40:200].copy(), 0.0)
+    left = r0.tracks.pixels[:, 0] < 60
+    assert left.sum() > 10
+    # Flag every left-region track as a geometric outlier in the next frame.
+    odo.outlier_ids = set(r0.tracks.ids[left].tolist())
+    r1 = fe.process(world[40:160, 40:200].copy(), 0.1)
+    assert set(r1.ended.ids[r1.ended.reason == "outlier"].tolist()) == odo.outlier_ids
+    assert not np.isin(list(odo.outlier_ids), r1.tracks.ids).any()
+    odo.outlier_ids = set()
+    r2 = fe.process(world[40:160, 40:200].copy(), 0.2)
+    new = r2.tracks.status == "new"
+    assert np.count_nonzero(new & (r2.tracks.pixels[:, 0] < 60)) >= 0.5 * left.sum()
+    # New points keep the min distance from surviving tracks.
+    old_pts = r2.tracks.pixels[~new]
+    d = np.linalg.norm(r2.tracks.pixels[new][:, None] - old_pts[None], axis=2)
+    assert d.min() >= fe.config.redetect.min_distance - 0.5
+    assert len(r2.tracks) <= 200
+
+
+def test_bad_frames_do_not_stop_the_frontend():
+    world = _world(2)
+    fe, _ = _frontend()
+    r = fe.process(world[40:160, 40:200].copy(), 0.0)
+    n0 = len(r.tracks)
+    black = fe.process(np.zeros((120, 160), np.uint8), 0.1)
+    assert len(black.tracks) == 0 and len(black.ended) == n0
+    assert "no texture" in black.message
+    wrong = fe.process(np.zeros((100, 160), np.uint8), 0.2)
+    assert wrong.skipped and wrong.pose is None and "size 160x100" in wrong.message
+    again = fe.process(world[40:160, 40:200].copy(), 0.3)
+    assert len(again.tracks) > 50 and (again.tracks.status == "new").all()
+    assert again.tracks.ids.min() >= n0  # fresh ids, never reused
+    colour = fe.process(cv2.cvtColor(world[40:160, 40:200], cv2.COLOR_GRAY2BGR), 0.4)
+    assert (colour.tracks.status == "tracked").sum() > 0.8 * len(again.tracks)
+    with pytest.raises(VoFrontError, match="uint8"):
+        fe.process(np.zeros((120, 160), np.float32), 0.5)
+    skipped = fe.skip(0.6, "frame 6: unreadable; skipped")
+    assert skipped.skipped and skipped.index == 6
+    assert fe.frame_index == 7
+
+
+def test_history_is_bounded():
+    world = _world(3)
+    odo = RecordingOdometry()
+    cfg = FrontendConfig(tracker="klt", max_history=4, redetect=RedetectConfig(target_tracks=50))
+    fe = Frontend(CAM, cfg, tracker=KLTTracker(), odometry=odo)
+    for k in range(8):
+        r = fe.process(world[40:160, 40 + k : 200 + k].copy(), 0.1 * k)
+    assert fe.table.history.shape[1] == 4
+    assert max(len(t) for t in r.tails) == 4
+    assert r.tracks.age.max() == 8

@@ -1,0 +1,334 @@
+"""The visual-odometry front-end: frames in, tracks with persistent ids and poses out.
+
+One call of `Frontend.process` per frame::
+
+    image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
+          -> tracker.track            (live tracks from the previous frame)
+          -> end rejected tracks      (occluded / low confidence / fb failed / left image)
+          -> re-detection             (tracker.detect in the regions that lost tracks)
+          -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
+          -> end geometric outliers
+          -> FrameResult
+
+New tracks are detected before the odometry step so that their first observation
+(this frame) reaches the odometry; the regions freed by this frame's outliers are
+refilled in the next frame.
+
+Bad frames do not stop the front-end: a frame of the wrong size is skipped (the result
+has ``skipped=True`` and no pose, tracks survive to the next frame); a black or
+textureless frame ends every track, the odometry sees no points and says so in its
+state, and tracking restarts from fresh detections when texture returns.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from geometry.camera import Camera
+from tracker.base import Tracker, TrackStatus
+from vo_front.errors import VoFrontError
+from vo_front.redetect import RedetectConfig, redetect
+from vo_front.tracks import EndedTracks, EndReason, TrackTable
+
+__all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
+
+_STATUS_REASON = {
+    int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
+    int(TrackStatus.LOW_CONFIDENCE): EndReason.LOW_CONFIDENCE,
+    int(TrackStatus.FB_FAILED): EndReason.FB_FAILED,
+    int(TrackStatus.INVALID): EndReason.INVALID,
+}
+
+
+@dataclass
+class FrontendConfig:
+    """Front-end settings; the defaults run the learned tracker with 512 tracks."""
+
+    tracker: str = "transformer"  # "transformer" | "klt" (see tracker.registry)
+    tracker_options: dict[str, Any] = field(default_factory=dict)  # passed to create_tracker
+    redetect: RedetectConfig = field(default_factory=RedetectConfig)
+    odometry: Any = None  # vo_front.odometry.OdometryConfig; None = its defaults
+    max_history: int = 32  # positions kept per track (for tails / velocity)
+    min_texture: float = 2.0  # grey-level std below which a frame counts as textureless
+
+
+@dataclass
+class Tracks:
+    """The live tracks after one frame, row i describing one track (VINS-Mono's fields)."""
+
+    ids: np.ndarray  # (N,) int64, persistent
+    pixels: np.ndarray  # (N, 2) float32 u, v
+    normalized: np.ndarray  # (N, 2) float64 undistorted x/z, y/z
+    velocity: np.ndarray  # (N, 2) float32 pixel velocity (px / frame), 0 for new tracks
+    age: np.ndarray  # (N,) int32 frames observed, 1 for a track born in this frame
+    status: np.ndarray  # (N,) str "new" | "tracked"
+    inlier: np.ndarray  # (N,) bool, the odometry's inlier flag (new tracks: True)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def is_new(self) -> np.ndarray:
+        return self.status == "new"
+
+
+@dataclass
+class FrameResult:
+    """Everything the front-end knows after one frame."""
+
+    index: int
+    timestamp: float
+    tracks: Tracks
+    ended: EndedTracks  # tracks that ended in this frame, with their reasons
+    pose: np.ndarray | None  # (4, 4) world_T_camera; None only for a skipped frame
+    is_keyframe: bool
+    landmark_ids: np.ndarray  # (M,) int64
+    landmarks: np.ndarray  # (M, 3) float64 world points
+    state: str  # the odometry's state, or "skipped"
+    message: str  # what happened, human-readable ("" when nothing special)
+    timings_ms: dict[str, float]
+    num_inliers: int = 0
+    skipped: bool = False
+    image: np.ndarray | None = field(default=None, repr=False)  # the grey frame processed
+    tails: list[np.ndarray] = field(default_factory=list, repr=False)  # recent px per track
+
+    @property
+    def inlier_ratio(self) -> float:
+        """Inliers over tracked (not new) points; 0 when nothing was tracked."""
+        n = int(np.count_nonzero(~self.tracks.is_new)) + self.ended.count(EndReason.OUTLIER)
+        return float(self.num_inliers) / n if n else 0.0
+
+
+def _to_grey(image: np.ndarray, index: int) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        raise VoFrontError(
+            f"frame {index}: expected a numpy image, got {type(image).__name__}; "
+            "pass a uint8 (H, W) grey or (H, W, 3) BGR array"
+        )
+    if image.dtype != np.uint8:
+        raise VoFrontError(
+            f"frame {index}: expected dtype uint8, got {image.dtype}; "
+            "scale to 0..255 and cast with .astype(np.uint8)"
+        )
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    elif image.ndim == 3 and image.shape[2] in (3, 4):
+        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.ndim != 2:
+        raise VoFrontError(
+            f"frame {index}: expected a (H, W) grey or (H, W, 3) BGR image, got shape {image.shape}"
+        )
+    return np.ascontiguousarray(image)
+
+
+class Frontend:
+    """Monocular VO front-end. Feed frames in order with `process`."""
+
+    def __init__(
+        self,
+        camera: Camera,
+        config: FrontendConfig | None = None,
+        *,
+        tracker: Tracker | None = None,
+        odometry: Any = None,
+    ) -> None:
+        """``tracker`` / ``odometry`` override the ones built from ``config`` (e.g. to share
+        loaded weights between runs)."""
+        self.camera = camera
+        self.config = config or FrontendConfig()
+        if tracker is None:
+            from tracker.registry import create_tracker
+
+            tracker = create_tracker(self.config.tracker, **self.config.tracker_options)
+        self.tracker = tracker
+        if odometry is None:
+            from vo_front.odometry import Odometry, OdometryConfig
+
+            odometry = Odometry(camera, self.config.odometry or OdometryConfig())
+        self.odometry = odometry
+        self.table = TrackTable(self.config.max_history)
+        self._prev = None  # previous frame's features
+        self._index = 0
+        self._last_pose: np.ndarray | None = None
+
+    @property
+    def frame_index(self) -> int:
+        """Index the next processed frame will get."""
+        return self._index
+
+    def trajectory(self):
+        """The odometry's trajectory so far (geometry.trajectory.Trajectory)."""
+        return self.odometry.trajectory()
+
+    def skip(self, timestamp: float, message: str) -> FrameResult:
+        """Record a frame that could not be read (no pose; live tracks carry over)."""
+        index = self._index
+        self._index += 1
+        return self._skipped(index, timestamp, message, time.perf_counter())
+
+    # ------------------------------------------------------------------ one frame
+    def process(self, image: np.ndarray, timestamp: float) -> FrameResult:
+        """Track, re-detect and estimate the pose for one frame (grey or BGR uint8)."""
+        t_start = time.perf_counter()
+        index = self._index
+        self._index += 1
+        timings: dict[str, float] = {}
+        grey = _to_grey(image, index)
+        expected = (self.camera.height, self.camera.width)
+        if grey.shape != expected:
+            return self._skipped(
+                index,
+                timestamp,
+                f"frame {index}: size {grey.shape[1]}x{grey.shape[0]} differs from the "
+                f"camera's {expected[1]}x{expected[0]}; frame skipped",
+                t_start,
+            )
+
+        t = time.perf_counter()
+        feats = self.tracker.prepare(grey)
+        timings["prepare"] = _ms(t)
+
+        notes: list[str] = []
+        ended: list[EndedTracks] = []
+        t = time.perf_counter()
+        if self._prev is not None and len(self.table):
+            out = self.tracker.track(self._prev, self.table.points, feats)
+            ended.append(self._end_rejected(out.points, out.status))
+        timings["track"] = _ms(t)
+
+        textureless = float(grey.std()) < self.config.min_texture
+        if textureless:
+            notes.append(f"frame {index} has no texture (grey std {grey.std():.2f}); tracks lost")
+            ended.append(self.table.clear(EndReason.RESET))
+
+        t = time.perf_counter()
+        if not textureless:
+            found = redetect(self.tracker, feats, self.table.points, self.config.redetect)
+            if len(found):
+                self.table.add(found.points)
+        timings["redetect"] = _ms(t)
+
+        t = time.perf_counter()
+        normalized = self.camera.undistort_points(self.table.points.astype(np.float64))
+        bad = ~np.isfinite(normalized).all(axis=1)
+        if bad.any():
+            ended.append(self.table.end(bad, EndReason.INVALID))
+            normalized = normalized[~bad]
+        timings["undistort"] = _ms(t)
+
+        t = time.perf_counter()
+        odo = self.odometry.update(
+            float(timestamp), self.table.ids.copy(), self.table.points.copy(), normalized
+        )
+        timings["odometry"] = _ms(t)
+        for key, value in (getattr(odo, "timings_ms", None) or {}).items():
+            timings[key] = float(value)
+
+        inliers = np.asarray(odo.inliers, bool).reshape(-1)
+        if len(inliers) != len(self.table):
+            raise VoFrontError(
+                f"odometry returned {len(inliers)} inlier flags for {len(self.table)} tracks"
+            )
+        outlier = ~inliers & ~self.table.is_new
+        if outlier.any():
+            ended.append(self.table.end(outlier, EndReason.OUTLIER))
+            normalized = normalized[~outlier]
+            inliers = inliers[~outlier]
+        inliers = inliers | self.table.is_new
+
+        self._prev = feats
+        pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
+        if pose is not None:
+            self._last_pose = pose
+        if odo.message:
+            notes.append(str(odo.message))
+        timings["total"] = _ms(t_start)
+        table = self.table
+        return FrameResult(
+            index=index,
+            timestamp=float(timestamp),
+            tracks=Tracks(
+                ids=table.ids.copy(),
+                pixels=table.points.copy(),
+                normalized=np.asarray(normalized, np.float64),
+                velocity=table.velocity.copy(),
+                age=table.age.copy(),
+                status=np.where(table.is_new, "new", "tracked"),
+                inlier=inliers,
+            ),
+            ended=EndedTracks.concat(ended),
+            pose=pose,
+            is_keyframe=bool(odo.is_keyframe),
+            landmark_ids=np.asarray(
+                odo.landmark_ids if odo.landmark_ids is not None else [], np.int64
+            ).reshape(-1),
+            landmarks=np.asarray(
+                odo.landmarks if odo.landmarks is not None else np.zeros((0, 3)), np.float64
+            ).reshape(-1, 3),
+            state=str(odo.state),
+            message="; ".join(notes),
+            timings_ms=timings,
+            num_inliers=int(odo.num_inliers),
+            image=grey,
+            tails=table.tails(),
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def _end_rejected(self, points: np.ndarray, status: np.ndarray) -> EndedTracks:
+        """Move the tracks the tracker kept, end the rest with their reasons."""
+        points = np.asarray(points, np.float32).reshape(-1, 2)
+        status = np.asarray(status).astype(np.int64).reshape(-1)
+        h, w = self.camera.height, self.camera.width
+        finite = np.isfinite(points).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            inside = (
+                finite
+                & (points[:, 0] >= -0.5)
+                & (points[:, 0] <= w - 0.5)
+                & (points[:, 1] >= -0.5)
+                & (points[:, 1] <= h - 0.5)
+            )
+        reason = np.array([_STATUS_REASON.get(int(s), EndReason.INVALID) for s in status])
+        reason = np.where(finite & ~inside, EndReason.LEFT_IMAGE, reason).astype("<U16")
+        keep = (status == int(TrackStatus.TRACKED)) & inside
+        gone = self.table.end(~keep, reason, pixels=points)
+        self.table.move(points[keep])
+        return gone
+
+    def _skipped(self, index: int, timestamp: float, message: str, t_start: float) -> FrameResult:
+        table = self.table
+        empty = np.zeros(0, np.int64)
+        return FrameResult(
+            index=index,
+            timestamp=float(timestamp),
+            tracks=Tracks(
+                ids=table.ids.copy(),
+                pixels=table.points.copy(),
+                normalized=self.camera.undistort_points(table.points.astype(np.float64)),
+                velocity=np.zeros_like(table.velocity),
+                age=table.age.copy(),
+                status=np.where(table.is_new, "new", "tracked"),
+                inlier=np.ones(len(table), bool),
+            ),
+            ended=EndedTracks.empty(),
+            pose=None,
+            is_keyframe=False,
+            landmark_ids=empty,
+            landmarks=np.zeros((0, 3)),
+            state="skipped",
+            message=message,
+            timings_ms={"total": _ms(t_start)},
+            skipped=True,
+            image=None,
+            tails=[],
+        )
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
