@@ -1,0 +1,205 @@
+"""LearnedTracker: the `Tracker` built on the XFeat backbone + `TransformerTracker`."""
+
+from __future__ import annotations
+
+import importlib.resources
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from tracker.backbone import XFeatBackbone, keypoint_heatmap
+from tracker.base import (
+    Detections,
+    Tracker,
+    TrackOutput,
+    TrackStatus,
+    check_image,
+    check_mask,
+    check_points,
+    inside_image,
+    select_spread,
+)
+from tracker.checkpoint import load_checkpoint, load_state
+from tracker.errors import CheckpointError, TrackerInputError
+from tracker.model import TransformerTracker, sample_map
+
+
+def shipped_weights() -> Path:
+    """The checkpoint shipped inside the package (``tracker/weights/tracker.pt``)."""
+    return Path(str(importlib.resources.files("tracker").joinpath("weights", "tracker.pt")))
+
+
+@dataclass
+class LearnedConfig:
+    """Settings of the learned tracker; the defaults work."""
+
+    weights: str | None = None  # checkpoint path; None = the shipped tracker/weights/tracker.pt
+    min_confidence: float = 0.1  # 3x3 probability mass below this -> LOW_CONFIDENCE
+    use_fine: bool | None = None  # sub-pixel fine stage; None = as the checkpoint recommends
+    fb_check: bool = False  # track predictions back to image 1 (forward-backward check)
+    fb_threshold: float = 4.0  # px: larger return error -> FB_FAILED
+    num_threads: int | None = None  # torch CPU threads; None = leave torch's setting
+    detection_threshold: float = 0.05  # keypoint heatmap threshold (XFeat's default)
+    nms_size: int = 5  # NMS window of the keypoint heatmap (px)
+
+
+@dataclass
+class LearnedFeatures:
+    """Per-frame backbone output (batch of one) and the image it came from."""
+
+    image: np.ndarray
+    shape: tuple[int, int]
+    feats: torch.Tensor  # (1, 64, ceil(H/8), ceil(W/8))
+    keypoint_logits: torch.Tensor  # (1, 65, ceil(H/8), ceil(W/8))
+    reliability: torch.Tensor  # (1, 1, ceil(H/8), ceil(W/8))
+    fine: torch.Tensor  # (1, 24, ceil(H/4), ceil(W/4))
+
+
+def load_tracker_modules(
+    path: str | Path,
+) -> tuple[XFeatBackbone, TransformerTracker, dict]:
+    """Backbone + model from one of our checkpoints, in eval mode (CheckpointError if unfit)."""
+    blob = load_checkpoint(path)
+    config = blob.get("config", {})
+    try:
+        model = TransformerTracker(config.get("model", {}))
+    except (ValueError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: bad model config ({exc})") from None
+    backbone = XFeatBackbone()
+    load_state(backbone, blob.get("backbone"), path, "backbone")
+    load_state(model, blob.get("model"), path, "model")
+    return backbone.eval(), model.eval(), blob
+
+
+class LearnedTracker(Tracker):
+    """The transformer keypoint tracker behind the common `Tracker` interface."""
+
+    name = "transformer"
+
+    def __init__(self, config: LearnedConfig | None = None, **overrides) -> None:
+        config = config or LearnedConfig()
+        for key, value in overrides.items():
+            if not hasattr(config, key):
+                raise TrackerInputError(f"LearnedConfig has no field {key!r}")
+            setattr(config, key, value)
+        self.config = config
+        if config.num_threads:
+            torch.set_num_threads(int(config.num_threads))
+        self.weights = Path(config.weights) if config.weights else shipped_weights()
+        self.backbone, self.model, blob = load_tracker_modules(self.weights)
+        recommended = bool(blob.get("config", {}).get("use_fine", False))
+        self.use_fine = recommended if config.use_fine is None else bool(config.use_fine)
+        self.meta = blob.get("meta", {})
+
+    # ----------------------------------------------------------------- per frame
+    @torch.inference_mode()
+    def prepare(self, image: np.ndarray) -> LearnedFeatures:
+        image = check_image(image)
+        x = torch.from_numpy(image).float().div_(255.0)[None, None]
+        out = self.backbone(x, with_fine=True)
+        return LearnedFeatures(
+            image=image,
+            shape=(int(image.shape[0]), int(image.shape[1])),
+            feats=out.feats,
+            keypoint_logits=out.keypoint_logits,
+            reliability=out.reliability,
+            fine=out.fine,
+        )
+
+    @staticmethod
+    def _check_features(f: LearnedFeatures, argument: str) -> None:
+        if not isinstance(f, LearnedFeatures):
+            raise TrackerInputError(
+                f"{argument}: expected LearnedFeatures from LearnedTracker.prepare, "
+                f"got {type(f).__name__}"
+            )
+        h, w = f.shape
+        cells = (-(-h // 8), -(-w // 8))
+        if tuple(f.image.shape[:2]) != (h, w) or tuple(f.feats.shape[-2:]) != cells:
+            raise TrackerInputError(
+                f"{argument}: image {tuple(f.image.shape)} / shape {f.shape} do not match its "
+                f"features {tuple(f.feats.shape[-2:])} cells; call prepare() on the image again"
+            )
+
+    # ----------------------------------------------------------------- tracking
+    @torch.inference_mode()
+    def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures):
+        p = torch.from_numpy(pts)[None]
+        out = self.model.forward_coarse(a.feats, p, b.feats)
+        pos = out["coarse"]
+        if self.use_fine:
+            pos = self.model.refine(out, a.fine, p, b.fine)
+        return (
+            pos[0].numpy().astype(np.float32),
+            out["confidence"][0].numpy().astype(np.float32),
+            out["is_ocl"][0].numpy(),
+        )
+
+    def track(self, prev: LearnedFeatures, points: np.ndarray, cur: LearnedFeatures) -> TrackOutput:
+        self._check_features(prev, "prev")
+        self._check_features(cur, "cur")
+        pts = check_points(points)
+        n = len(pts)
+        if n == 0:
+            return TrackOutput.empty()
+        out_pts = np.full((n, 2), np.nan, np.float32)
+        status = np.full(n, TrackStatus.INVALID, np.uint8)
+        confidence = np.zeros(n, np.float32)
+        valid = inside_image(pts, prev.shape)
+        idx = np.flatnonzero(valid)
+        if len(idx) == 0:
+            return TrackOutput(out_pts, status, confidence)
+        pos, conf, is_ocl = self._run(prev, pts[idx], cur)
+        st = np.full(len(idx), TrackStatus.TRACKED, np.uint8)
+        st[conf < self.config.min_confidence] = TrackStatus.LOW_CONFIDENCE
+        st[~inside_image(pos, cur.shape)] = TrackStatus.OCCLUDED
+        st[is_ocl] = TrackStatus.OCCLUDED
+        if self.config.fb_check:
+            ok = np.flatnonzero(st == TrackStatus.TRACKED)
+            if len(ok):
+                back, _, back_ocl = self._run(cur, pos[ok], prev)
+                err = np.linalg.norm(back - pts[idx[ok]], axis=1)
+                failed = back_ocl | ~(err <= self.config.fb_threshold)
+                st[ok[failed]] = TrackStatus.FB_FAILED
+        out_pts[idx] = pos
+        status[idx] = st
+        confidence[idx] = np.clip(conf, 0.0, 1.0)
+        return TrackOutput(out_pts, status, confidence)
+
+    # ----------------------------------------------------------------- detection
+    @torch.inference_mode()
+    def detect(
+        self,
+        features: LearnedFeatures,
+        max_points: int,
+        mask: np.ndarray | None = None,
+        min_distance: float = 8.0,
+    ) -> Detections:
+        """XFeat keypoints: heatmap NMS, score = heatmap x reliability, then spread."""
+        self._check_features(features, "features")
+        if max_points <= 0:
+            return Detections.empty()
+        mask = check_mask(mask, features.shape)
+        if mask is not None and not mask.any():
+            return Detections.empty()
+        h, w = features.shape
+        heat = keypoint_heatmap(features.keypoint_logits)[..., :h, :w]
+        k = int(self.config.nms_size)
+        local_max = F.max_pool2d(heat, k, stride=1, padding=k // 2)
+        peaks = (heat == local_max) & (heat > 0)
+        ys, xs = torch.nonzero(peaks[0, 0], as_tuple=True)
+        if len(xs) == 0:
+            return Detections.empty()
+        pts = torch.stack([xs, ys], -1).float()
+        rel = sample_map(features.reliability, pts[None], 8)[0, :, 0]
+        scores = heat[0, 0, ys, xs] * rel
+        # XFeat's threshold; when too few peaks pass it, all peaks compete (front-end refill).
+        strong = heat[0, 0, ys, xs] > self.config.detection_threshold
+        if int(strong.sum()) >= max_points:
+            pts, scores = pts[strong], scores[strong]
+        return select_spread(
+            pts.numpy(), scores.numpy(), max_points, min_distance, features.shape, mask
+        )

@@ -1,0 +1,252 @@
+"""TransformerTracker: the model of "Keypoints Tracking via Transformer Networks".
+
+Reads top to bottom like the forward pass:
+  query descriptors (bilinear in image 1's XFeat map) and image 2's cells
+  -> TokenEncoder: projection to d_model + MLP positional encoding, OCL token appended
+  -> N x [self, cross] linear-attention EncoderLayers
+  -> CoarseMatcher: cosine similarity / temperature + softmax over the HW/64 + 1 tokens,
+     argmax cell (no Sinkhorn: several points may land in one cell), 3x3 soft-argmax
+  -> FineRegressor: correlation of the query with a window of 1/4-resolution features
+     around the coarse position, soft-argmax -> sub-pixel position.
+
+Identity initialisation: the projection starts as a scaled identity, the positional MLP
+and every layer's last LayerNorm gain at zero, so an untrained model scores image 2's
+cells exactly by XFeat descriptor cosine similarity (the measured baseline).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tracker.attention import EncoderLayer
+
+default_conf: dict[str, Any] = {
+    "descriptor_dim": 64,  # XFeat descriptors
+    "fine_input_dim": 24 + 64,  # XFeat block2 (1/4 res) + descriptors, sampled per position
+    "d_model": 64,
+    "num_heads": 4,
+    "num_layers": 4,  # each = one self + one cross layer
+    "pos_hidden": 32,
+    "temperature": 0.05,  # initial similarity temperature (learned)
+    "ocl_bias": -8.0,  # initial logit offset of the OCL token (learned)
+    "fine_dim": 32,
+    "fine_radius": 4,  # fine window: offsets -r..r px around the coarse position, 1 px apart
+    "fine_temperature": 0.1,
+    "identity_init": True,
+}
+
+
+def sample_map(fmap: torch.Tensor, points: torch.Tensor, stride: int) -> torch.Tensor:
+    """Bilinear sample (B, C, h, w) at pixel points (B, N, 2) of a map with ``stride`` -> (B, N, C).
+
+    Cell j of a stride-s map covers pixels s*j .. s*j+s-1 (centre s*j + (s-1)/2).
+    """
+    h, w = fmap.shape[-2:]
+    grid = torch.stack(
+        [
+            (points[..., 0] + 0.5) / (w * stride) * 2 - 1,
+            (points[..., 1] + 0.5) / (h * stride) * 2 - 1,
+        ],
+        dim=-1,
+    )
+    out = F.grid_sample(
+        fmap,
+        grid[:, :, None].to(fmap.dtype),
+        mode="bilinear",
+        padding_mode="border",
+        align_corners=False,
+    )
+    return out[..., 0].transpose(1, 2)
+
+
+def cell_centres(h: int, w: int, device=None) -> torch.Tensor:
+    """Pixel centres (h*w, 2) of the 8x8 cells of an (h, w) grid, row-major."""
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=device), torch.arange(w, device=device), indexing="ij"
+    )
+    return torch.stack([xs, ys], -1).reshape(-1, 2).float() * 8 + 3.5
+
+
+def normalize_points(points: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Pixels -> about [-1, 1], by the longer side of the (8h, 8w) padded image."""
+    size = points.new_tensor([8.0 * w, 8.0 * h])
+    return (points - size / 2) / (size.max() / 2)
+
+
+class TokenEncoder(nn.Module):
+    """Descriptor projection + MLP positional encoding: f = W d + MLP(p)."""
+
+    def __init__(self, conf: dict[str, Any]) -> None:
+        super().__init__()
+        din, d = conf["descriptor_dim"], conf["d_model"]
+        self.proj = nn.Linear(din, d)
+        self.pos = nn.Sequential(
+            nn.Linear(2, conf["pos_hidden"]),
+            nn.ReLU(inplace=True),
+            nn.Linear(conf["pos_hidden"], d),
+        )
+        if conf["identity_init"]:
+            with torch.no_grad():  # unit descriptors -> tokens of per-element scale ~1
+                self.proj.weight.zero_()
+                k = min(din, d)
+                self.proj.weight[:k, :k] = torch.eye(k) * math.sqrt(d)
+                self.proj.bias.zero_()
+                nn.init.zeros_(self.pos[2].weight)
+                nn.init.zeros_(self.pos[2].bias)
+
+    def forward(self, desc: torch.Tensor, points_norm: torch.Tensor) -> torch.Tensor:
+        return self.proj(desc) + self.pos(points_norm)
+
+
+class AttentionStack(nn.Module):
+    """N x [self, cross] linear-attention layers between query tokens and image-2 tokens."""
+
+    def __init__(self, conf: dict[str, Any]) -> None:
+        super().__init__()
+        d, h, init = conf["d_model"], conf["num_heads"], conf["identity_init"]
+        self.self_layers = nn.ModuleList(
+            EncoderLayer(d, h, init) for _ in range(conf["num_layers"])
+        )
+        self.cross_layers = nn.ModuleList(
+            EncoderLayer(d, h, init) for _ in range(conf["num_layers"])
+        )
+
+    def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        for self_layer, cross_layer in zip(self.self_layers, self.cross_layers, strict=True):
+            x1, x2 = self_layer(x1, x1), self_layer(x2, x2)
+            x1 = cross_layer(x1, x2)
+            x2 = cross_layer(x2, x1)
+        return x1, x2
+
+
+class CoarseMatcher(nn.Module):
+    """Cosine similarity / learned temperature, softmax over the cells + the OCL token."""
+
+    def __init__(self, conf: dict[str, Any]) -> None:
+        super().__init__()
+        self.log_temperature = nn.Parameter(torch.tensor(math.log(conf["temperature"])))
+        self.ocl_bias = nn.Parameter(torch.tensor(float(conf["ocl_bias"])))
+
+    def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """Log-probabilities (B, N, M + 1); the last column is the OCL token."""
+        sim = torch.einsum("bnd,bmd->bnm", F.normalize(x1, dim=-1), F.normalize(x2, dim=-1))
+        sim = sim / self.log_temperature.exp()
+        sim = torch.cat([sim[..., :-1], sim[..., -1:] + self.ocl_bias], dim=-1)
+        return F.log_softmax(sim, dim=-1)
+
+
+def coarse_positions(prob: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Best cell + soft-argmax over its 3x3 neighbourhood.
+
+    prob: (B, N, h*w) probabilities of the cells (OCL column removed).
+    Returns positions (B, N, 2) in pixels and the 3x3 probability mass (B, N).
+    """
+    best = prob.argmax(dim=-1)
+    by, bx = best // w, best % w
+    d = torch.tensor([-1, 0, 1], device=prob.device)
+    ny = (by[..., None, None] + d[:, None]).expand(*best.shape, 3, 3)
+    nx = (bx[..., None, None] + d[None, :]).expand(*best.shape, 3, 3)
+    valid = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+    idx = (ny.clamp(0, h - 1) * w + nx.clamp(0, w - 1)).flatten(-2)
+    wgt = prob.gather(-1, idx) * valid.flatten(-2)
+    mass = wgt.sum(-1)
+    centres = torch.stack([nx, ny], -1).flatten(-3, -2).to(prob.dtype) * 8 + 3.5
+    pos = (wgt[..., None] * centres).sum(-2) / mass.clamp_min(1e-12)[..., None]
+    return pos, mass
+
+
+class FineRegressor(nn.Module):
+    """Sub-pixel refinement: correlate the query's fine descriptor with a (2r+1)^2 window."""
+
+    def __init__(self, conf: dict[str, Any]) -> None:
+        super().__init__()
+        self.radius = int(conf["fine_radius"])
+        self.proj = nn.Linear(conf["fine_input_dim"], conf["fine_dim"])
+        self.context = nn.Linear(conf["d_model"], conf["fine_dim"])
+        nn.init.zeros_(self.context.weight)
+        nn.init.zeros_(self.context.bias)
+        self.log_temperature = nn.Parameter(torch.tensor(math.log(conf["fine_temperature"])))
+        r = torch.arange(-self.radius, self.radius + 1, dtype=torch.float32)
+        oy, ox = torch.meshgrid(r, r, indexing="ij")
+        self.register_buffer("offsets", torch.stack([ox, oy], -1).reshape(-1, 2), persistent=False)
+
+    @staticmethod
+    def features(fine: torch.Tensor, feats: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Concat of 1/4-res block2 and 1/8-res normalised descriptors at pixel points."""
+        return torch.cat([sample_map(fine, points, 4), sample_map(feats, points, 8)], dim=-1)
+
+    def forward(self, fine1, feats1, points1, fine2, feats2, coarse, query_token) -> torch.Tensor:
+        """Refined positions (B, N, 2) = coarse + soft-argmax offset in [-r, r] px."""
+        b, n, _ = points1.shape
+        q = self.proj(self.features(fine1, feats1, points1)) + self.context(query_token)
+        window = coarse[:, :, None, :] + self.offsets  # (B, N, K, 2)
+        k = self.offsets.shape[0]
+        f2 = self.proj(self.features(fine2, feats2, window.reshape(b, n * k, 2))).view(b, n, k, -1)
+        corr = torch.einsum("bnc,bnkc->bnk", F.normalize(q, dim=-1), F.normalize(f2, dim=-1))
+        weights = torch.softmax(corr / self.log_temperature.exp(), dim=-1)
+        return coarse + weights @ self.offsets
+
+
+class TransformerTracker(nn.Module):
+    """Track query points of image 1 into image 2 given both images' XFeat maps."""
+
+    default_conf = default_conf
+
+    def __init__(self, conf: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        unknown = set(conf or {}) - set(default_conf)
+        if unknown:
+            raise ValueError(f"TransformerTracker: unknown config keys {sorted(unknown)}")
+        self.conf = {**default_conf, **(conf or {})}
+        self.encoder = TokenEncoder(self.conf)
+        self.ocl_token = nn.Parameter(torch.zeros(self.conf["d_model"]))
+        nn.init.normal_(self.ocl_token, std=0.02)
+        self.attention = AttentionStack(self.conf)
+        self.coarse = CoarseMatcher(self.conf)
+        self.fine = FineRegressor(self.conf)
+
+    def forward_coarse(self, feats1, points1, feats2) -> dict[str, torch.Tensor]:
+        """Coarse stage; feats (B, 64, h, w) raw XFeat maps, points1 (B, N, 2) pixels."""
+        b, _, h2, w2 = feats2.shape
+        h1, w1 = feats1.shape[-2:]
+        f1n, f2n = F.normalize(feats1, dim=1), F.normalize(feats2, dim=1)
+        desc1 = F.normalize(sample_map(f1n, points1, 8), dim=-1)
+        desc2 = f2n.flatten(2).transpose(1, 2)
+        centres = cell_centres(h2, w2, feats2.device).expand(b, -1, -1)
+        x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
+        x2 = self.encoder(desc2, normalize_points(centres, h2, w2))
+        x2 = torch.cat([x2, self.ocl_token.expand(b, 1, -1)], dim=1)
+        x1, x2 = self.attention(x1, x2)
+        log_prob = self.coarse(x1, x2)
+        prob = log_prob.exp()
+        coarse, mass = coarse_positions(prob[..., :-1], h2, w2)
+        p_ocl = prob[..., -1]
+        is_ocl = p_ocl >= prob[..., :-1].max(dim=-1).values
+        return {
+            "log_prob": log_prob,
+            "coarse": coarse,
+            "confidence": mass,
+            "p_ocl": p_ocl,
+            "is_ocl": is_ocl,
+            "query_token": x1,
+            "f1n": f1n,
+            "f2n": f2n,
+        }
+
+    def forward(self, feats1, points1, feats2, fine1=None, fine2=None) -> dict[str, torch.Tensor]:
+        """Coarse (and, with the 1/4-res ``fine`` maps, fine) tracking; see module docstring."""
+        out = self.forward_coarse(feats1, points1, feats2)
+        if fine1 is not None and fine2 is not None:
+            out["fine"] = self.refine(out, fine1, points1, fine2)
+        return out
+
+    def refine(self, out, fine1, points1, fine2, detach: bool = False) -> torch.Tensor:
+        coarse, token = out["coarse"], out["query_token"]
+        if detach:
+            coarse, token = coarse.detach(), token.detach()
+        return self.fine(fine1, out["f1n"], points1, fine2, out["f2n"], coarse, token)
