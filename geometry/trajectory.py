@@ -52,7 +52,8 @@ class Trajectory:
                 i = int(np.flatnonzero(d <= 0)[0])
                 raise ValueError(
                     f"timestamps must be strictly increasing: timestamp {i + 1} "
-                    f"({ts[i + 1]!r}) follows {ts[i]!r}; sort them and drop duplicates"
+                    f"({float(ts[i + 1])!r}) follows {float(ts[i])!r}; "
+                    "sort them and drop duplicates"
                 )
         if len(P):
             if np.max(np.abs(P[:, 3] - np.array([0.0, 0.0, 0.0, 1.0]))) > 1e-9:
@@ -228,8 +229,8 @@ def read_tum(path: str | PathLike[str]) -> Trajectory:
     if np.any(d <= 0):
         k = int(np.flatnonzero(d <= 0)[0])
         raise ValueError(
-            f"{p}:{rows[k + 1][0]}: timestamp {data[k + 1, 0]!r} is not after the previous "
-            f"one ({data[k, 0]!r}); timestamps must be strictly increasing"
+            f"{p}:{rows[k + 1][0]}: timestamp {float(data[k + 1, 0])!r} is not after the previous "
+            f"one ({float(data[k, 0])!r}); timestamps must be strictly increasing"
         )
     poses = make_pose(quat_to_matrix(data[:, 4:8]), data[:, 1:4])
     return Trajectory(data[:, 0], poses)

@@ -47,7 +47,8 @@ def check_increasing(ts: np.ndarray, path: Path, lines: list[int] | None = None)
         where = f"line {lines[k]}" if lines else f"entry {k + 1}"
         what = "duplicates" if d[k - 1] == 0 else "is before"
         raise SequenceError(
-            f"{path}: {where}: timestamp {ts[k]!r} {what} the previous one ({ts[k - 1]!r}); "
+            f"{path}: {where}: timestamp {float(ts[k])!r} {what} the previous one "
+            f"({float(ts[k - 1])!r}); "
             "frame timestamps must be strictly increasing: fix or remove that entry"
         )
 
