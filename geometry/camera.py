@@ -45,6 +45,16 @@ def _points(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     return arr
 
 
+def _first_positive_root(coeffs: list[float]) -> float:
+    """Smallest positive real root of the polynomial (highest power first); inf if none."""
+    c = np.trim_zeros(np.asarray(coeffs, dtype=np.float64), "f")
+    if c.size < 2:
+        return math.inf
+    roots = np.roots(c)
+    real = roots[(np.abs(roots.imag) < 1e-9) & (roots.real > 0)].real
+    return float(real.min()) if real.size else math.inf
+
+
 class Camera(abc.ABC):
     """Base camera: image size, intrinsics K (3x3) and a distortion vector."""
 
@@ -114,15 +124,28 @@ class Camera(abc.ABC):
     def undistort_normalized(self, xy_d: np.ndarray) -> np.ndarray:
         """Distorted normalised (N, 2) -> undistorted normalised (N, 2); NaN if no inverse."""
 
+    @property
+    def valid_radius(self) -> float:
+        """Largest undistorted normalised radius sqrt(x^2 + y^2) where the radial
+        distortion is still monotonic (invertible); ``inf`` when it never folds.
+
+        ``project`` gives NaN beyond it: past the fold a point would land on the
+        pixel of a different, nearer ray.
+        """
+        return math.inf
+
     # --- public API --------------------------------------------------------------------
     def project(self, points_cam: np.ndarray) -> np.ndarray:
-        """Camera-frame points (N, 3) -> pixels (N, 2); NaN where z <= 0."""
+        """Camera-frame points (N, 3) -> pixels (N, 2); NaN where z <= 0 or beyond
+        ``valid_radius``."""
         P = _points(points_cam, 3, "points_cam")
         z = P[:, 2]
         ok = z > 0
         xy = np.full((len(P), 2), np.nan)
         xy[ok] = P[ok, :2] / z[ok, None]
-        xy[~np.all(np.isfinite(xy), axis=1)] = np.nan
+        with np.errstate(invalid="ignore"):
+            far = np.hypot(xy[:, 0], xy[:, 1]) > self.valid_radius
+        xy[far | ~np.all(np.isfinite(xy), axis=1)] = np.nan
         xy_d = self.distort(xy)
         return self._to_pixels(xy_d)
 
@@ -258,6 +281,13 @@ class RadTanCamera(Camera):
             )
         return arr
 
+    @property
+    def valid_radius(self) -> float:
+        # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)] = 1 + 3 k1 u + 5 k2 u^2 + 7 k3 u^3, u = r^2
+        # (tangential terms are ignored for this limit: they are tiny in practice).
+        k1, k2, _, _, k3 = self.distortion
+        return math.sqrt(_first_positive_root([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0]))
+
     def distort(self, xy: np.ndarray) -> np.ndarray:
         k1, k2, p1, p2, k3 = self.distortion
         x, y = xy[:, 0], xy[:, 1]
@@ -347,6 +377,14 @@ class EquidistantCamera(Camera):
         k1, k2, k3, k4 = self.distortion
         t2 = theta * theta
         return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+
+    @property
+    def valid_radius(self) -> float:
+        # d theta_d / d theta = 1 + 3 k1 u + 5 k2 u^2 + 7 k3 u^3 + 9 k4 u^4, u = theta^2
+        k1, k2, k3, k4 = self.distortion
+        u = _first_positive_root([9.0 * k4, 7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0])
+        theta = math.sqrt(u)
+        return math.inf if theta >= math.pi / 2 else math.tan(theta)
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy, dtype=np.float64)

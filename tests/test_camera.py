@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from geometry.camera import (
     EquidistantCamera,
@@ -114,11 +116,21 @@ def test_fisheye_beyond_90_degrees_is_nan():
 
 
 def test_non_invertible_region_gives_nan():
-    # Strong barrel distortion folds over beyond r ~ 0.58: far pixels have no inverse.
+    # Strong barrel distortion folds over beyond r = 1/sqrt(3): far pixels have no inverse.
     cam = RadTanCamera(640, 480, 500, 500, 320, 240, [-1.0, 0.0, 0.0, 0.0, 0.0])
+    assert abs(cam.valid_radius - 1 / np.sqrt(3)) < 1e-12
     u = cam.undistort_points(np.array([[320 + 500 * 2.0, 240.0], [330.0, 240.0]]))
     assert np.all(np.isnan(u[0]))
     assert np.all(np.isfinite(u[1]))
+    # Points past the fold do not project (they would alias a nearer ray's pixel).
+    px = cam.project(np.array([[0.7, 0.0, 1.0], [0.5, 0.0, 1.0]]))
+    assert np.all(np.isnan(px[0])) and np.all(np.isfinite(px[1]))
+    fe = EquidistantCamera(640, 480, 300, 300, 320, 240, [0.0, 0.0, 0.0, -0.015625])
+    theta_max = (1 / (9 * 0.015625)) ** (1 / 8)
+    assert abs(fe.valid_radius - np.tan(theta_max)) < 1e-9
+    assert np.isnan(fe.project(np.array([[np.tan(theta_max + 0.01), 0, 1]]))).all()
+    assert tum_cam().valid_radius == np.inf and pinhole_cam().valid_radius == np.inf
+    assert fisheye_cam().valid_radius == np.inf
 
 
 def test_single_point_and_shape_errors():
@@ -199,3 +211,38 @@ def test_in_image():
     cam = pinhole_cam()
     px = np.array([[0, 0], [-0.6, 3], [1240.4, 375.4], [1240.6, 10], [np.nan, 1]])
     assert cam.in_image(px).tolist() == [True, False, True, False, False]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    k1=st.floats(-0.3, 0.3),
+    k2=st.floats(-0.1, 0.1),
+    p1=st.floats(-0.005, 0.005),
+    p2=st.floats(-0.005, 0.005),
+    k3=st.floats(-0.05, 0.05),
+    seed=st.integers(0, 2**16),
+)
+def test_radtan_roundtrip_property(k1, k2, p1, p2, k3, seed):
+    cam = RadTanCamera(640, 480, 500.0, 505.0, 320.0, 240.0, [k1, k2, p1, p2, k3])
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-0.55, 0.55, (200, 2))  # radius < 0.8, inside the monotonic region
+    pts = np.column_stack([xy, np.ones(200)]) * rng.uniform(0.2, 20, (200, 1))
+    px = cam.project(pts)
+    np.testing.assert_allclose(cam.undistort_points(px), xy, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    k=st.lists(st.floats(-0.02, 0.02), min_size=4, max_size=4),
+    seed=st.integers(0, 2**16),
+)
+def test_fisheye_roundtrip_property(k, seed):
+    cam = EquidistantCamera(640, 480, 300.0, 300.0, 320.0, 240.0, k)
+    rng = np.random.default_rng(seed)
+    # Up to 55 degrees off axis: theta_d(theta) is monotonic there for these k, so the
+    # projection is invertible (beyond the fold the inverse is the other, nearer root).
+    ang = rng.uniform(0, 2 * np.pi, 200)
+    rad = np.tan(rng.uniform(0, np.radians(55), 200))
+    xy = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
+    px = cam.project(np.column_stack([xy, np.ones(200)]))
+    np.testing.assert_allclose(cam.undistort_points(px), xy, rtol=1e-9, atol=1e-9)
