@@ -17,6 +17,7 @@ OpenCV 5).
 from __future__ import annotations
 
 import abc
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -45,14 +46,21 @@ def _points(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     return arr
 
 
-def _first_positive_root(coeffs: list[float]) -> float:
-    """Smallest positive real root of the polynomial (highest power first); inf if none."""
-    c = np.trim_zeros(np.asarray(coeffs, dtype=np.float64), "f")
-    if c.size < 2:
+def _first_fold(deriv, hi: float, n: int = 20001) -> float:
+    """First x in (0, hi] where ``deriv(x)`` (1 at x = 0) reaches 0; inf if it stays > 0.
+
+    Dense grid then bisection: robust where polynomial root finders are not
+    (coefficients spanning many orders of magnitude).
+    """
+    x = np.linspace(0.0, hi, n)
+    bad = np.flatnonzero(deriv(x) <= 0)
+    if not bad.size:
         return math.inf
-    roots = np.roots(c)
-    real = roots[(np.abs(roots.imag) < 1e-9) & (roots.real > 0)].real
-    return float(real.min()) if real.size else math.inf
+    lo, up = float(x[bad[0] - 1]), float(x[bad[0]])
+    for _ in range(60):
+        mid = 0.5 * (lo + up)
+        lo, up = (mid, up) if deriv(np.array([mid]))[0] > 0 else (lo, mid)
+    return lo
 
 
 class Camera(abc.ABC):
@@ -281,12 +289,18 @@ class RadTanCamera(Camera):
             )
         return arr
 
-    @property
+    @functools.cached_property
     def valid_radius(self) -> float:
-        # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)] = 1 + 3 k1 u + 5 k2 u^2 + 7 k3 u^3, u = r^2
+        # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)], u = r^2
         # (tangential terms are ignored for this limit: they are tiny in practice).
         k1, k2, _, _, k3 = self.distortion
-        return math.sqrt(_first_positive_root([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0]))
+
+        def deriv(r: np.ndarray) -> np.ndarray:
+            u = r * r
+            return 1.0 + u * (3.0 * k1 + u * (5.0 * k2 + u * 7.0 * k3))
+
+        # Searched up to r = 20 (87 degrees off axis); a pinhole model means nothing beyond.
+        return _first_fold(deriv, 20.0)
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         k1, k2, p1, p2, k3 = self.distortion
@@ -378,12 +392,10 @@ class EquidistantCamera(Camera):
         t2 = theta * theta
         return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
 
-    @property
+    @functools.cached_property
     def valid_radius(self) -> float:
         # d theta_d / d theta = 1 + 3 k1 u + 5 k2 u^2 + 7 k3 u^3 + 9 k4 u^4, u = theta^2
-        k1, k2, k3, k4 = self.distortion
-        u = _first_positive_root([9.0 * k4, 7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0])
-        theta = math.sqrt(u)
+        theta = _first_fold(self._dtheta_d, math.pi / 2)
         return math.inf if theta >= math.pi / 2 else math.tan(theta)
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
