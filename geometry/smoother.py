@@ -34,7 +34,12 @@ class SmootherConfig:
     scale_sigma: float = 1e-3  # first-baseline range factor, map units
     odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
     odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
-    iterations: int = 10
+    iterations: int = 4
+    # True: a landmark is marginalised with the oldest keyframe that observes it, so marginal
+    # factors connect poses only (cheap). False: it lives while observed, which fills the
+    # marginal of every dropped keyframe densely with landmarks (measured 100 -> 600 ms per
+    # update at 8 keyframes x 350 landmarks).
+    marginalize_landmarks_early: bool = True
 
 
 def _X(k: int) -> int:
@@ -77,6 +82,9 @@ class KeyframeSmoother:
         self._kf_live: set[int] = set()
         self._lm_live: set[int] = set()
         self._lm_ever: set[int] = set()
+        self._lm_sym: dict[int, int] = {}  # landmark id -> current symbol index (re-added ids)
+        self._lm_count = 0
+        self._lm_last_obs: dict[int, int] = {}  # landmark id -> newest keyframe observing it
         self._kf_pending: dict[int, np.ndarray] = {}
         self._lm_pending: set[int] = set()
 
@@ -92,6 +100,13 @@ class KeyframeSmoother:
     def was_marginalized(self, lid: int) -> bool:
         return lid in self._lm_ever and not self.has_landmark(lid)
 
+    def forget(self, lids) -> None:
+        """Drop bookkeeping of landmarks whose tracks ended (they are never re-added)."""
+        for i in lids:
+            if not self.has_landmark(i):
+                self._lm_last_obs.pop(i, None)
+                self._lm_ever.discard(i)
+
     def pose(self, key: int) -> np.ndarray | None:
         if key in self._kf_live:
             return self._estimate.atPose3(_X(key)).matrix()
@@ -103,7 +118,10 @@ class KeyframeSmoother:
 
     def landmarks(self) -> dict[int, np.ndarray]:
         """Smoothed world point of every landmark in the window."""
-        return {i: np.asarray(self._estimate.atPoint3(_L(i))) for i in self._lm_live}
+        return {i: np.asarray(self._estimate.atPoint3(self._lkey(i))) for i in self._lm_live}
+
+    def _lkey(self, lid: int) -> int:
+        return _L(self._lm_sym[lid])
 
     # ------------------------------------------------------------------ building
     def add_keyframe(
@@ -162,18 +180,24 @@ class KeyframeSmoother:
         """
         if self.has_landmark(lid):
             return False
-        obs = [(k, uv) for k, uv in observations if self.has_keyframe(k)]
+        # a landmark that was marginalised before only takes observations it did not use
+        after = self._lm_last_obs.get(lid, -1) if self.config.marginalize_landmarks_early else -1
+        obs = [(k, uv) for k, uv in observations if self.has_keyframe(k) and k > after]
         if len({k for k, _ in obs}) < 2:
             return False
         point = np.asarray(point, np.float64).reshape(3)
         if not np.all(np.isfinite(point)):
             return False
-        self._values.insert(_L(lid), gtsam.Point3(point))
+        self._lm_sym[lid] = self._lm_count
+        self._lm_count += 1
+        self._values.insert(self._lkey(lid), gtsam.Point3(point))
         self._lm_pending.add(lid)
         self._lm_ever.add(lid)
-        self._stamps[_L(lid)] = float(max(k for k, _ in obs))
+        pick = min if self.config.marginalize_landmarks_early else max
+        self._stamps[self._lkey(lid)] = float(pick(k for k, _ in obs))
         for k, uv in obs:
             self._add_projection(k, lid, uv)
+        self._lm_last_obs[lid] = max(k for k, _ in obs)
         return True
 
     def add_observation(self, key: int, lid: int, uv: np.ndarray) -> bool:
@@ -181,14 +205,17 @@ class KeyframeSmoother:
         if not (self.has_landmark(lid) and self.has_keyframe(key)):
             return False
         self._add_projection(key, lid, uv)
-        self._stamps[_L(lid)] = max(self._stamps.get(_L(lid), 0.0), float(key))
+        self._lm_last_obs[lid] = max(self._lm_last_obs.get(lid, -1), key)
+        if not self.config.marginalize_landmarks_early:
+            self._stamps[self._lkey(lid)] = float(key)
         return True
 
     def _add_projection(self, key: int, lid: int, uv: np.ndarray) -> None:
         m = np.asarray(uv, np.float64).reshape(2) * self.focal
-        self._graph.add(
-            gtsam.GenericProjectionFactorCal3_S2(m, self._pix_noise, _X(key), _L(lid), self._K)
+        factor = gtsam.GenericProjectionFactorCal3_S2(
+            m, self._pix_noise, _X(key), self._lkey(lid), self._K
         )
+        self._graph.add(factor)
 
     # ------------------------------------------------------------------ solving
     def update(self) -> None:
@@ -202,6 +229,13 @@ class KeyframeSmoother:
         self._estimate = self._smoother.calculateEstimate()
         keys = set(self._estimate.keys())
         self._kf_live = {k for k in self._kf_live | set(self._kf_pending) if _X(k) in keys}
-        self._lm_live = {i for i in self._lm_live | self._lm_pending if _L(i) in keys}
+        self._lm_live = {i for i in self._lm_live | self._lm_pending if self._lkey(i) in keys}
+        for i in self._lm_ever - self._lm_live:
+            self._lm_sym.pop(i, None)
+        if len(self._lm_last_obs) > 4 * (len(self._lm_live) + 1000):  # bound memory
+            oldest = min(self._kf_live) if self._kf_live else 0
+            self._lm_last_obs = {
+                i: k for i, k in self._lm_last_obs.items() if k >= oldest or i in self._lm_live
+            }
         self._kf_pending.clear()
         self._lm_pending.clear()

@@ -25,7 +25,8 @@ __all__ = ["Odometry", "OdometryConfig", "OdometryResult"]
 class OdometryConfig:
     """Thresholds of the odometry; pixel values are at the camera's focal length."""
 
-    ransac_threshold_px: float = 1.0  # essential-matrix inlier threshold
+    ransac_threshold_px: float = 1.0  # essential-matrix (MAGSAC) threshold
+    epipolar_outlier_px: float = 2.0  # Sampson distance to that E flagging a track (~3 sigma)
     pnp_threshold_px: float = 2.0  # PnP RANSAC inlier threshold
     outlier_threshold_px: float = 3.0  # landmark reprojection error that flags a track
     init_min_parallax_deg: float = 1.5  # median rotation-compensated parallax to initialise
@@ -109,6 +110,7 @@ class Odometry:
         self._next_kf = 0
         self._landmarks: dict[int, np.ndarray] = {}  # track id -> world point
         self._state = "initializing"
+        self._initialized = False
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
@@ -139,10 +141,12 @@ class Odometry:
                     self._prev[1][ia], nrm[ib], self.config.ransac_threshold_px, self.focal
                 )
                 if ess.success:
-                    inliers[ib[~ess.inliers]] = False
+                    err = epipolar.sampson_error(ess.E, self._prev[1][ia], nrm[ib])
+                    bad = ~(np.abs(err) * self.focal < self.config.epipolar_outlier_px)
+                    inliers[ib[bad]] = False
             timings["essential"] = 1e3 * (time.perf_counter() - tic)
         index = len(self._frames)
-        if self._state in ("initializing",) or self._init_kf is None:
+        if not self._initialized:
             result = self._initialize(index, timestamp, ids, nrm, inliers, timings)
         else:
             result = self._track(index, timestamp, ids, nrm, inliers, timings)
@@ -252,12 +256,16 @@ class Odometry:
         self._pending = self._pending[-cfg.init_max_frames :]
         parallax_deg = np.rad2deg(residual / self.focal)
         if parallax_deg < cfg.init_min_parallax_deg:
-            what = "stationary" if flow < cfg.stationary_flow_px else "rotation-only so far"
+            state, what = "initializing", "too little parallax"
+            if flow < cfg.stationary_flow_px:
+                state, what = "stationary", "stationary"
+            elif residual < cfg.rotation_parallax_px and _angle_deg(rot.R) > cfg.rotation_min_deg:
+                state, what = "rotation", "rotation only"
             msg = (
                 f"initializing: {what}, parallax {parallax_deg:.2f} deg"
                 f" of {cfg.init_min_parallax_deg}"
             )
-            return self._result(pose, inliers, False, "initializing", msg, timings)
+            return self._result(pose, inliers, False, state, msg, timings)
         tic = time.perf_counter()
         ess = epipolar.estimate_essential(n1, n2, cfg.ransac_threshold_px, self.focal)
         if not ess.success:
@@ -297,7 +305,7 @@ class Odometry:
         self._start_smoother(self._init_kf, key)
         self._resolve_pending(index)
         self._pending = []
-        self._state = "tracking"
+        self._initialized = True
         msg = (
             f"initialised: {int(good.sum())} landmarks, parallax {parallax_deg:.2f} deg{scale_note}"
         )
@@ -385,6 +393,13 @@ class Odometry:
         if ok:
             inliers[sel[has & ~pnp_in]] = False  # landmark reprojection outliers
         ia, ib = _match(kf.ids, ids)
+        if ok:  # tracks without a landmark: epipolar check against the keyframe (wider baseline)
+            rel = _inv(pose) @ kf.pose  # camera_T_keyframe
+            if np.linalg.norm(rel[:3, 3]) > 0:
+                E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
+                err = np.abs(epipolar.sampson_error(E, kf.normalized[ia], nrm[ib])) * self.focal
+                no_lm = np.array([int(i) not in self._landmarks for i in ids[ib]], dtype=bool)
+                inliers[ib[no_lm & (err > 1.5 * cfg.epipolar_outlier_px)]] = False
         ib_ok = inliers[ib]
         ia, ib = ia[ib_ok], ib[ib_ok]
         if len(ib) < cfg.min_tracks and not ok:
@@ -407,8 +422,12 @@ class Odometry:
                 pose = kf.pose.copy()
                 pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
                 self._add_frame(timestamp, pose, self._next_kf - 1)
-                msg = "rotation only: PnP failed, rotation about the keyframe centre"
-                return self._result(pose, inliers, False, "rotation", msg, timings)
+                msg = "rotation only: too few landmarks, rotation about the keyframe centre"
+                is_kf = len(ib) < cfg.keyframe_track_ratio * len(kf.ids)
+                if is_kf:
+                    self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+                    msg += "; keyframe"
+                return self._result(pose, inliers, is_kf, "rotation", msg, timings)
             return self._lost(index, timestamp, ids, nrm, inliers, timings, int(has.sum()))
         state = "rotation" if rotating else "tracking"
         self._add_frame(timestamp, pose, self._next_kf - 1)
@@ -422,10 +441,9 @@ class Odometry:
         kf_lms = np.array([int(i) in self._landmarks for i in kf.ids], dtype=bool)
         still = np.isin(kf.ids[kf_lms], ids[inliers]).mean() if kf_lms.any() else 0.0
         gap = index - kf.frame
-        make_kf = not rotating and (
-            parallax >= cfg.keyframe_parallax_deg
-            or still < cfg.keyframe_track_ratio
-            or gap >= cfg.keyframe_max_gap
+        # while rotating only track loss makes a keyframe (its new tracks get no depth yet)
+        make_kf = still < cfg.keyframe_track_ratio or (
+            not rotating and (parallax >= cfg.keyframe_parallax_deg or gap >= cfg.keyframe_max_gap)
         )
         msg = f"{state}: {int(pnp_in.sum())} PnP inliers, parallax {parallax:.2f} deg"
         if not make_kf:
@@ -437,6 +455,12 @@ class Odometry:
         tic = time.perf_counter()
         smsg = self._smooth(key, new)
         timings["smoother"] = 1e3 * (time.perf_counter() - tic)
+        live = set(ids[inliers].tolist())
+        dead = [t for t in self._landmarks if t not in live]  # their tracks ended
+        for t in dead:
+            del self._landmarks[t]
+        if self._smoother is not None:
+            self._smoother.forget(dead)
         pose = self._keyframes[key].pose
         self._frames[index].pose = pose.copy()
         msg += f"; keyframe {key}, {len(new)} new landmarks{smsg}"
@@ -500,11 +524,12 @@ class Odometry:
         kf = self._keyframes[key]
         prev = key - 1
         sm.add_keyframe(key, kf.pose, odometry_from=prev if sm.has_keyframe(prev) else None)
-        newset = set(new)
         window = [k for k in sorted(self._keyframes) if k < key and sm.has_keyframe(k)]
         for tid, uv in zip(kf.ids, kf.normalized, strict=True):
             tid = int(tid)
-            if tid in newset:
+            if sm.has_landmark(tid):
+                sm.add_observation(key, tid, uv)
+            elif tid in self._landmarks:  # new, or its last incarnation was marginalised
                 obs = []
                 for k in window:
                     old = self._keyframes[k]
@@ -513,8 +538,6 @@ class Odometry:
                         obs.append((k, old.normalized[hit[0]]))
                 obs.append((key, uv))
                 sm.add_landmark(tid, self._landmarks[tid], obs)
-            elif sm.has_landmark(tid):
-                sm.add_observation(key, tid, uv)
         return self._run_smoother()
 
     def _run_smoother(self) -> str:
@@ -527,12 +550,9 @@ class Odometry:
         for k, pose in sm.keyframe_poses().items():
             if k in self._keyframes:
                 self._keyframes[k].pose = pose
-        alive = sm.landmarks()
-        for tid in list(self._landmarks):
-            if tid in alive:
-                self._landmarks[tid] = alive[tid]
-            elif sm.was_marginalized(tid):
-                del self._landmarks[tid]
+        for tid, X in sm.landmarks().items():
+            if tid in self._landmarks:
+                self._landmarks[tid] = X
         return ""
 
     # ------------------------------------------------------------------ lost
@@ -541,6 +561,7 @@ class Odometry:
         self._scale_hint = self._speed()
         self._landmarks = {}
         self._smoother = None
+        self._initialized = False
         self._init_kf = None
         self._pending = []
         self._add_frame(timestamp, pose, None)

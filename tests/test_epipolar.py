@@ -1,0 +1,126 @@
+"""Essential matrix, pose recovery, triangulation and rotation fits on synthetic views."""
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry import epipolar
+
+F = 500.0  # focal used to express pixel noise in normalised units
+
+
+def rot_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.rad2deg(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def two_views(seed=0, n=300, noise_px=0.5, outliers=0, t=(0.4, 0.1, 0.2), w=(0.02, 0.05, -0.03)):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform([-3, -2, 4], [3, 2, 8], (n, 3))
+    R = cv2.Rodrigues(np.array(w, float))[0]
+    t = np.array(t, float)
+    X2 = X @ R.T + t
+    n1 = X[:, :2] / X[:, 2:] + rng.normal(0, noise_px / F, (n, 2))
+    n2 = X2[:, :2] / X2[:, 2:] + rng.normal(0, noise_px / F, (n, 2))
+    bad = np.zeros(n, bool)
+    if outliers:
+        bad[:outliers] = True
+        shift = rng.uniform(15, 60, (outliers, 2)) * rng.choice([-1, 1], (outliers, 2)) / F
+        n2[:outliers] += shift
+    return X, R, t, n1, n2, bad
+
+
+def test_essential_and_recover_pose_accuracy():
+    # 500 points, 0.5 px noise, 10 % gross outliers, baseline ~1/6 of the depth. Single draws
+    # scatter around the noise limit (the optimum started from the truth reaches ~0.05-0.15
+    # deg), so the bound is on the median of five scenes, with a looser bound on each.
+    r_errs, t_errs = [], []
+    for seed in range(5):
+        _, R, t, n1, n2, bad = two_views(seed=seed, n=500, outliers=50, t=(0.8, 0.2, 0.3))
+        ess = epipolar.estimate_essential(n1, n2, threshold_px=1.0, focal_px=F)
+        assert ess.success and ess.E.shape == (3, 3)
+        rel = epipolar.recover_pose(ess.E, n1, n2, ess.inliers)
+        assert rel.success
+        assert np.isclose(np.linalg.norm(rel.t), 1.0)
+        r_errs.append(rot_deg(rel.R, R))
+        t_errs.append(np.rad2deg(np.arccos(np.clip(rel.t @ t / np.linalg.norm(t), -1, 1))))
+        # injected outliers (15-60 px off) are flagged, almost all good points kept
+        assert not rel.inliers[bad].any()
+        assert not ess.inliers[bad].any()
+        assert rel.inliers[~bad].mean() > 0.9
+    assert np.median(r_errs) < 0.1 and max(r_errs) < 0.2
+    assert np.median(t_errs) < 0.5 and max(t_errs) < 1.0
+
+
+def test_refinement_beats_plain_magsac():
+    _, R, _, n1, n2, _ = two_views(seed=3, n=300, outliers=30)
+    ess = epipolar.estimate_essential(n1, n2, threshold_px=1.0, focal_px=F)
+    raw = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, refine=False)
+    ref = epipolar.recover_pose(ess.E, n1, n2, ess.inliers)
+    assert rot_deg(ref.R, R) <= rot_deg(raw.R, R) + 1e-3
+
+
+def test_triangulation_recovers_points():
+    X, R, t, n1, n2, _ = two_views(noise_px=0.0)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    tri = epipolar.triangulate(np.eye(4)[:3], T[:3], n1, n2)
+    assert tri.valid.all()
+    np.testing.assert_allclose(tri.points, X, atol=1e-6)
+    # with noise: depth error small, points behind a camera are rejected
+    X, R, t, n1, n2, _ = two_views(noise_px=0.5, seed=1)
+    T[:3, :3], T[:3, 3] = R, t
+    tri = epipolar.triangulate(np.eye(4)[:3], T[:3], n1, n2, max_reprojection=2.0 / F)
+    rel_err = np.linalg.norm(tri.points - X, axis=1) / np.linalg.norm(X, axis=1)
+    assert tri.valid.mean() > 0.9
+    assert np.median(rel_err[tri.valid]) < 0.02
+    behind = epipolar.triangulate(np.eye(4)[:3], T[:3], n1, n2 + np.array([0.5, 0.0]))
+    assert behind.valid.mean() < 0.1
+
+
+def test_parallax_check_rejects_low_parallax_points():
+    X, R, t, n1, n2, _ = two_views(noise_px=0.0, t=(0.01, 0.0, 0.0))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    tri = epipolar.triangulate(np.eye(4)[:3], T[:3], n1, n2, min_parallax_deg=1.0)
+    assert np.rad2deg(tri.parallax).max() < 1.0
+    assert not tri.valid.any()
+
+
+def test_pure_rotation_fit_and_parallax():
+    _, R, _, n1, n2, _ = two_views(noise_px=0.0, t=(0, 0, 0))
+    fit = epipolar.fit_rotation(n1, n2)
+    assert rot_deg(fit.R, R) < 1e-6
+    assert fit.residual.max() < 1e-9
+    assert epipolar.parallax_angles(R, n1, n2).max() < 1e-9
+    assert epipolar.rotation_compensated_flow(R, n1, n2).max() < 1e-9
+    # with translation the rotation-only residual is clearly larger
+    _, R, _, n1, n2, _ = two_views(noise_px=0.0)
+    assert np.median(epipolar.fit_rotation(n1, n2).residual) * F > 3.0
+
+
+def test_degenerate_inputs_fail_cleanly():
+    z = np.zeros((10, 2))
+    res = epipolar.estimate_essential(z, z)
+    assert not res.success and "identical" in res.message
+    assert res.inliers.shape == (10,) and not res.inliers.any()
+    res = epipolar.estimate_essential(np.ones((4, 2)), np.ones((4, 2)))
+    assert not res.success
+    nan = np.full((20, 2), np.nan)
+    assert not epipolar.estimate_essential(nan, nan).success
+    rel = epipolar.recover_pose(np.zeros((3, 3)), np.ones((8, 2)), np.ones((8, 2)))
+    assert not rel.success
+    tri = epipolar.triangulate(np.eye(4)[:3], np.eye(4)[:3], np.zeros((0, 2)), np.zeros((0, 2)))
+    assert tri.points.shape == (0, 3)
+
+
+def test_bad_shapes_raise_value_error():
+    with pytest.raises(ValueError, match="n1 must have shape"):
+        epipolar.estimate_essential(np.zeros((10, 3)), np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="same length"):
+        epipolar.estimate_essential(np.zeros((10, 2)), np.zeros((9, 2)))
+    with pytest.raises(ValueError, match="E must have shape"):
+        epipolar.recover_pose(np.zeros((3, 4)), np.zeros((10, 2)), np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="P1 and P2"):
+        epipolar.triangulate(np.eye(4), np.eye(4)[:3], np.zeros((3, 2)), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="threshold_px"):
+        epipolar.estimate_essential(np.zeros((10, 2)), np.zeros((10, 2)), threshold_px=0)

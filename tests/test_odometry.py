@@ -1,0 +1,198 @@
+"""Odometry on synthetic track sequences with exact ground truth."""
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry.camera import PinholeCamera
+from geometry.metrics import ate_rmse, estimate_alignment, path_length
+from geometry.trajectory import Trajectory
+from vo_front.odometry import Odometry, OdometryConfig, OdometryResult
+
+CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
+
+
+def _pose(center, yaw, pitch=0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([pitch, yaw, 0.0]))[0]
+    T[:3, 3] = center
+    return T
+
+
+def _motion(kind: str, n: int, step: float = 0.05) -> np.ndarray:
+    poses = []
+    for i in range(n):
+        s = i * step
+        if kind == "orbit":  # sideways sway, forward drift, yaw and pitch
+            c = np.array([1.5 * np.sin(s), 0.2 * np.sin(2 * s), 1.0 * s])
+            poses.append(_pose(c, 0.25 * np.sin(0.7 * s), 0.05 * np.cos(s)))
+        elif kind == "rotation":
+            poses.append(_pose(np.zeros(3), 0.3 * np.sin(s), 0.05 * s))
+        elif kind == "stationary":
+            poses.append(np.eye(4))
+        elif kind == "move_stop":  # translate, then stand still
+            poses.append(_pose(np.array([min(i, n // 2) * step, 0.0, 0.0]), 0.0))
+        elif kind == "move_rotate":  # translate, then rotate in place
+            h = n // 2
+            c = np.array([min(i, h) * step, 0.0, 0.0])
+            poses.append(_pose(c, 0.3 * max(0, i - h) * step))
+        else:
+            raise ValueError(kind)
+    return np.stack(poses)
+
+
+def make_tracks(poses, noise_px=0.5, seed=0, n_points=1500, max_tracks=250, end_prob=0.02):
+    """Project random landmarks; tracks end (leave image, or at random) and new ids start."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform([-6, -3, 3], [6, 3, 12], (n_points, 3))
+    frames, track_of, next_id = [], {}, 0
+    for i, T in enumerate(poses):
+        cTw = np.linalg.inv(T)
+        Pc = pts @ cTw[:3, :3].T + cTw[:3, 3]
+        front = Pc[:, 2] > 0.5
+        uv = np.full((len(pts), 2), -1e9)
+        uv[front] = CAM.project(Pc[front])
+        vis = front & CAM.in_image(uv)
+        for lm in list(track_of):
+            if not vis[lm] or rng.random() < end_prob:
+                del track_of[lm]
+        cand = np.flatnonzero(vis)
+        cand = cand[~np.isin(cand, list(track_of))]
+        rng.shuffle(cand)
+        for lm in cand[: max(0, max_tracks - len(track_of))]:
+            track_of[lm] = next_id
+            next_id += 1
+        lms = np.array(sorted(track_of), dtype=int)
+        ids = np.array([track_of[m] for m in lms], dtype=np.int64)
+        px = (uv[lms] + rng.normal(0, noise_px, (len(lms), 2))).astype(np.float32)
+        frames.append((0.1 * i, ids, px, CAM.undistort_points(px)))
+    return frames
+
+
+def run(frames, config=None) -> tuple[Odometry, list[OdometryResult]]:
+    odo = Odometry(CAM, config)
+    return odo, [odo.update(*f) for f in frames]
+
+
+def gt_traj(poses) -> Trajectory:
+    return Trajectory(0.1 * np.arange(len(poses)), poses)
+
+
+@pytest.mark.slow
+def test_synthetic_sequence_ate_and_consistent_scale():
+    poses = _motion("orbit", 80)
+    odo, results = run(make_tracks(poses))
+    assert all(r.pose.shape == (4, 4) for r in results)
+    assert results[0].state == "initializing" and np.allclose(results[0].pose, np.eye(4))
+    assert {r.state for r in results[-40:]} == {"tracking"}
+    assert sum(r.is_keyframe for r in results) >= 5
+    est, gt = odo.trajectory(), gt_traj(poses)
+    assert len(est) == len(gt)
+    ate = ate_rmse(est, gt)
+    assert ate < 0.01 * path_length(gt)
+    # one scale along the sequence: distance covered per 10-frame chunk, est / true, after
+    # the global Sim(3) scale, stays within a few percent
+    s = estimate_alignment(est, gt)[0]
+    d_est = np.linalg.norm(np.diff(est.positions[::10], axis=0), axis=1) * s
+    d_gt = np.linalg.norm(np.diff(gt.positions[::10], axis=0), axis=1)
+    ratio = d_est / d_gt
+    assert np.all(np.abs(ratio - 1) < 0.04), ratio
+    # landmarks are reported with ids and sensible world positions
+    r = results[-1]
+    assert r.landmarks.shape == (len(r.landmark_ids), 3) and len(r.landmark_ids) > 50
+    assert set(r.timings_ms) >= {"essential", "pnp", "total"}
+
+
+def test_outlier_tracks_are_flagged():
+    poses = _motion("orbit", 40)
+    frames = make_tracks(poses, seed=1)
+    rng = np.random.default_rng(5)
+    odo = Odometry(CAM)
+    dropped: set[int] = set()
+    flagged = total = 0
+    for k, (ts, ids, px, _) in enumerate(frames):
+        keep = ~np.isin(ids, list(dropped))  # the front-end drops flagged tracks
+        ids, px = ids[keep], px[keep].copy()
+        pick = np.zeros(len(ids), bool)
+        if k >= 25:  # ten tracks per frame jump 20-40 px
+            pick[rng.choice(len(ids), 10, replace=False)] = True
+            px[pick] += rng.uniform(20, 40, (10, 2)).astype(np.float32)
+        r = odo.update(ts, ids, px, CAM.undistort_points(px))
+        dropped |= set(ids[~r.inliers].tolist())
+        if k >= 25:
+            total += pick.sum()
+            flagged += (~r.inliers[pick]).sum()
+            assert r.inliers[~pick].mean() > 0.95  # few good tracks lost
+    assert flagged / total > 0.9
+
+
+def test_pure_rotation_gives_no_translation():
+    poses = _motion("rotation", 30)
+    odo, results = run(make_tracks(poses))
+    assert "rotation" in {r.state for r in results}
+    est = odo.trajectory()
+    assert np.abs(est.positions).max() < 1e-9
+    for Re, Rg in zip(est.rotations, poses[:, :3, :3], strict=True):
+        assert np.rad2deg(np.arccos(np.clip((np.trace(Re.T @ Rg) - 1) / 2, -1, 1))) < 0.3
+
+
+def test_rotation_after_translation_keeps_the_centre():
+    poses = _motion("move_rotate", 60)
+    odo, results = run(make_tracks(poses, seed=2))
+    assert "rotation" in {r.state for r in results[35:]}
+    est = odo.trajectory()
+    s = estimate_alignment(est, gt_traj(poses))[0]
+    centre = est.positions[35:] * s
+    # the true centre is fixed for frames >= 30; the estimate moves < 2 % of the 1.5 m baseline
+    assert np.linalg.norm(centre - centre[0], axis=1).max() < 0.03
+
+
+def test_stationary_camera_does_not_drift():
+    odo, results = run(make_tracks(_motion("stationary", 20)))
+    assert {r.state for r in results[1:]} == {"stationary"}
+    assert np.allclose(odo.trajectory().poses, np.eye(4))
+
+
+def test_stop_after_motion_does_not_drift():
+    poses = _motion("move_stop", 60)
+    odo, results = run(make_tracks(poses, seed=3))
+    assert "stationary" in {r.state for r in results[40:]}
+    est = odo.trajectory().positions
+    assert np.linalg.norm(est[40:] - est[40], axis=1).max() < 0.01 * np.linalg.norm(est[40])
+
+
+def test_lost_tracking_reinitialises_and_keeps_every_frame():
+    poses = _motion("orbit", 70)
+    frames = make_tracks(poses, seed=4)
+    empty = (np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros((0, 2)))
+    frames[30] = (frames[30][0], *empty)  # a black frame: every track ends
+    # afterwards only new tracks (ids shifted so no id survives the gap)
+    frames = frames[:31] + [(ts, ids + 10**6, px, n) for ts, ids, px, n in frames[31:]]
+    odo, results = run(frames)
+    assert results[30].state == "lost" and "lost" in results[30].message
+    assert np.allclose(results[30].pose, results[29].pose)
+    assert results[-1].state == "tracking"
+    assert any("reinit" in r.message or "initialised" in r.message for r in results[31:])
+    est = odo.trajectory()
+    assert len(est) == 70 and np.all(np.isfinite(est.poses))
+    # the trajectory stays continuous across the gap: no jump larger than a few steps
+    steps = np.linalg.norm(np.diff(est.positions, axis=0), axis=1)
+    assert steps[28:40].max() < 5 * np.median(steps[5:28]) + 1e-9
+
+
+def test_bad_input_raises_value_error():
+    odo = Odometry(CAM)
+    with pytest.raises(ValueError, match="track_ids"):
+        odo.update(0.0, np.zeros((3, 2), np.int64), np.zeros((3, 2)), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="pixels must have shape"):
+        odo.update(0.0, np.arange(3), np.zeros((4, 2)), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="unique"):
+        odo.update(0.0, np.array([1, 1, 2]), np.zeros((3, 2)), np.zeros((3, 2)))
+    # an empty first frame is fine
+    r = odo.update(0.0, np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)))
+    assert r.inliers.shape == (0,)
+
+
+def test_config_defaults_are_a_dataclass():
+    cfg = OdometryConfig()
+    assert cfg.ransac_threshold_px > 0 and cfg.smoother.lag_keyframes >= 2

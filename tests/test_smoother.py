@@ -1,0 +1,122 @@
+"""The gtsam fixed-lag keyframe smoother on synthetic keyframes and landmarks."""
+
+import numpy as np
+import pytest
+
+from geometry.smoother import KeyframeSmoother, SmootherConfig
+
+F = 500.0
+
+
+def scene(n_kf=12, n_pts=300, seed=0):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform([-4, -3, 5], [4, 3, 12], (n_pts, 3))
+    poses = []
+    for k in range(n_kf):
+        T = np.eye(4)
+        T[:3, 3] = [0.3 * k, 0.05 * np.sin(k), 0.1 * k]
+        poses.append(T)
+    return rng, pts, poses
+
+
+def observe(rng, pts, T, noise_px=0.5):
+    cTw = np.linalg.inv(T)
+    Pc = pts @ cTw[:3, :3].T + cTw[:3, 3]
+    return Pc[:, :2] / Pc[:, 2:] + rng.normal(0, noise_px / F, (len(pts), 2))
+
+
+def perturb(rng, T, sigma):
+    out = T.copy()
+    out[:3, 3] += rng.normal(0, sigma, 3)
+    return out
+
+
+def test_smoother_refines_poses_and_keeps_the_scale():
+    rng, pts, poses = scene()
+    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=5))
+    obs = [observe(rng, pts, T) for T in poses]
+    sm.add_keyframe(0, poses[0], prior=True)
+    sm.add_keyframe(1, poses[1], scale_from=0)  # exact first baseline fixes the scale
+    for i, X in enumerate(pts):
+        noisy = X + rng.normal(0, 0.05, 3)
+        assert sm.add_landmark(i, noisy, [(0, obs[0][i]), (1, obs[1][i])])
+    sm.update()
+    live = [0, 1]
+    for k in range(2, len(poses)):
+        live.append(k)
+        guess = perturb(rng, poses[k], 0.05)
+        sm.add_keyframe(k, guess, odometry_from=k - 1)
+        for i in range(len(pts)):
+            if not sm.add_observation(k, i, obs[k][i]):  # marginalised: re-add (as Odometry)
+                sm.add_landmark(i, pts[i] + rng.normal(0, 0.05, 3), [(j, obs[j][i]) for j in live])
+        sm.update()
+        live = sorted(sm.keyframe_poses())
+    live = sm.keyframe_poses()
+    assert len(live) <= 5 and max(live) == len(poses) - 1
+    err = [np.linalg.norm(live[k][:3, 3] - poses[k][:3, 3]) for k in live]
+    # from 5 cm per-axis perturbations (8.7 cm rms), after many keyframes marginalised
+    assert max(err) < 0.045
+
+
+def test_landmarks_leave_with_their_oldest_keyframe():
+    rng, pts, poses = scene(n_kf=5, n_pts=50)
+    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=3))
+    obs = [observe(rng, pts, T) for T in poses]
+    sm.add_keyframe(0, poses[0], prior=True)
+    sm.add_keyframe(1, poses[1], scale_from=0)
+    for i in range(len(pts)):
+        sm.add_landmark(i, pts[i], [(0, obs[0][i]), (1, obs[1][i])])
+    sm.update()
+    for k in range(2, 5):
+        sm.add_keyframe(k, poses[k], odometry_from=k - 1)
+        for i in range(len(pts)):
+            sm.add_observation(k, i, obs[k][i])
+        sm.update()
+    assert sorted(sm.keyframe_poses()) == [2, 3, 4]
+    # landmarks first seen by a marginalised keyframe are gone and take no observations
+    assert sm.was_marginalized(0) and not sm.has_landmark(0)
+    assert not sm.add_observation(4, 0, obs[4][0])
+    assert sm.landmarks() == {}
+
+
+def test_marginalised_landmark_can_come_back_with_new_observations():
+    rng, pts, poses = scene(n_kf=8, n_pts=60, seed=1)
+    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=3))
+    obs = [observe(rng, pts, T) for T in poses]
+    sm.add_keyframe(0, poses[0], prior=True)
+    sm.add_keyframe(1, poses[1], scale_from=0)
+    for i in range(len(pts)):
+        sm.add_landmark(i, pts[i], [(0, obs[0][i]), (1, obs[1][i])])
+    sm.update()
+    readded = 0
+    for k in range(2, 8):
+        sm.add_keyframe(k, poses[k], odometry_from=k - 1)
+        for i in range(len(pts)):
+            if sm.has_landmark(i):
+                sm.add_observation(k, i, obs[k][i])
+            else:  # re-added with only the keyframes it did not use before
+                readded += sm.add_landmark(i, pts[i], [(j, obs[j][i]) for j in range(k + 1)])
+        sm.update()
+        if k == 6:
+            lms = sm.landmarks()
+    assert readded == len(pts)  # all came back once two unused observations existed
+    assert len(lms) == len(pts)
+    rel = [np.linalg.norm(lms[i] - pts[i]) / np.linalg.norm(pts[i]) for i in lms]
+    assert np.median(rel) < 0.05  # two views, 0.3 baseline at 5-12 depth
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="focal"):
+        KeyframeSmoother(0.0)
+    with pytest.raises(ValueError, match="robust"):
+        KeyframeSmoother(F, SmootherConfig(robust="tukey?"))
+    sm = KeyframeSmoother(F)
+    with pytest.raises(ValueError, match="shape"):
+        sm.add_keyframe(0, np.eye(3))
+    sm.add_keyframe(0, np.eye(4), prior=True)
+    with pytest.raises(ValueError, match="already"):
+        sm.add_keyframe(0, np.eye(4))
+    with pytest.raises(ValueError, match="not in the window"):
+        sm.add_keyframe(1, np.eye(4), scale_from=7)
+    # a landmark seen by one keyframe only is refused (its depth would be unconstrained)
+    assert not sm.add_landmark(3, np.array([0, 0, 5.0]), [(0, np.zeros(2))])
