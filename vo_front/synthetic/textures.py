@@ -1,0 +1,152 @@
+"""Textures for the scene's planes: procedural (the default) or real photos from a folder.
+
+Procedural textures are built to be tracked: multi-scale colour noise under many
+random filled shapes, lines, checker patches and glyphs, so corners and edges
+exist at every scale. Each texture is a BGR uint8 image plus a mip pyramid
+(exact 2x area averaging, so texture coordinates stay consistent across levels).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from vo_front.errors import SequenceError
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "find_photos",
+    "load_photo",
+    "mip_pyramid",
+    "procedural_texture",
+]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
+_MIP_LEVELS = 4
+
+
+def _colour(rng: np.random.Generator) -> tuple[int, int, int]:
+    return tuple(int(v) for v in rng.integers(0, 256, size=3))  # type: ignore[return-value]
+
+
+def _noise(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
+    """Multi-scale colour value noise in [0, 1], float32 (h, w, 3)."""
+    out = np.zeros((h, w, 3), np.float32)
+    total = 0.0
+    for octave, cell in enumerate((128, 64, 32, 16, 8, 4)):
+        gh, gw = max(2, h // cell + 2), max(2, w // cell + 2)
+        grid = rng.random((gh, gw, 3), dtype=np.float32)
+        amp = 0.75**octave
+        out += amp * cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+        total += amp
+    out /= total
+    lo, hi = out.min(), out.max()
+    return (out - lo) / max(hi - lo, 1e-6)
+
+
+def procedural_texture(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+    """A rich, corner-rich BGR uint8 texture of the given size."""
+    w, h = int(width), int(height)
+    c0, c1 = np.array(_colour(rng), np.float32), np.array(_colour(rng), np.float32)
+    n = _noise(rng, h, w)
+    img = (c0 * (1 - n) + c1 * n).clip(0, 255).astype(np.uint8)
+    area = w * h
+    n_shapes = int(np.clip(area / 700, 30, 1500))
+    radii = (4, 8, 16, 32, 64)
+    p_radii = np.array([0.4, 0.3, 0.17, 0.09, 0.04])
+    for _ in range(n_shapes):
+        kind = rng.integers(0, 6)
+        r = int(rng.choice(radii, p=p_radii) * rng.uniform(0.6, 1.5)) + 2
+        cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
+        col = _colour(rng)
+        if kind == 0:
+            cv2.circle(img, (cx, cy), r, col, -1, cv2.LINE_AA)
+        elif kind == 1:
+            x2, y2 = cx + int(rng.integers(-2 * r, 2 * r)), cy + int(rng.integers(-2 * r, 2 * r))
+            cv2.rectangle(img, (cx, cy), (x2, y2), col, -1)
+        elif kind in (2, 3):
+            k = int(rng.integers(3, 7))
+            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+            rad = r * rng.uniform(0.4, 1.6, k)
+            pts = np.stack([cx + rad * np.cos(ang), cy + rad * np.sin(ang)], 1).astype(np.int32)
+            cv2.fillPoly(img, [pts], col, cv2.LINE_AA)
+        elif kind == 4:
+            x2, y2 = cx + int(rng.integers(-4 * r, 4 * r)), cy + int(rng.integers(-4 * r, 4 * r))
+            cv2.line(img, (cx, cy), (x2, y2), col, int(rng.integers(1, 5)), cv2.LINE_AA)
+        else:
+            text = "".join(chr(int(c)) for c in rng.integers(65, 91, size=int(rng.integers(1, 4))))
+            scale = float(np.clip(r / 20, 0.3, 1.5))
+            thick = 1 if scale < 0.8 else 2
+            font = cv2.FONT_HERSHEY_SIMPLEX
+            cv2.putText(img, text, (cx, cy), font, scale, col, thick, cv2.LINE_AA)
+    # a few checkerboard patches
+    for _ in range(int(np.clip(area / 40000, 2, 12))):
+        sq = int(rng.integers(3, 12))
+        nx, ny = int(rng.integers(2, 7)), int(rng.integers(2, 7))
+        x0 = int(rng.integers(0, max(1, w - nx * sq)))
+        y0 = int(rng.integers(0, max(1, h - ny * sq)))
+        ca, cb = _colour(rng), _colour(rng)
+        for j in range(ny):
+            for i in range(nx):
+                col = ca if (i + j) % 2 == 0 else cb
+                cv2.rectangle(
+                    img,
+                    (x0 + i * sq, y0 + j * sq),
+                    (x0 + (i + 1) * sq - 1, y0 + (j + 1) * sq - 1),
+                    col,
+                    -1,
+                )
+    return img
+
+
+def find_photos(folder: str | Path) -> list[Path]:
+    """Sorted image files directly inside ``folder``; SequenceError if none or missing."""
+    p = Path(folder)
+    if not p.is_dir():
+        raise SequenceError(
+            f"textures folder {str(p)!r} does not exist or is not a directory; pass a folder "
+            "of photos (e.g. ../shared/data/photos/bsds_train) or omit it for procedural textures"
+        )
+    files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise SequenceError(
+            f"textures folder {str(p)!r} holds no images ({', '.join(IMAGE_SUFFIXES)}); "
+            "pass a folder of photos or omit it for procedural textures"
+        )
+    return files
+
+
+def load_photo(path: Path, rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+    """Read a photo, take a random crop of the target aspect, random flip, resize (BGR uint8)."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise SequenceError(f"texture image {str(path)!r} cannot be read; remove or replace it")
+    ih, iw = img.shape[:2]
+    aspect = width / height
+    cw, ch = (iw, int(round(iw / aspect))) if iw / ih < aspect else (int(round(ih * aspect)), ih)
+    cw, ch = max(1, min(cw, iw)), max(1, min(ch, ih))
+    # crop 70..100 % of the largest crop of that aspect
+    f = rng.uniform(0.7, 1.0)
+    cw2, ch2 = max(1, int(cw * f)), max(1, int(ch * f))
+    x0 = int(rng.integers(0, iw - cw2 + 1))
+    y0 = int(rng.integers(0, ih - ch2 + 1))
+    crop = img[y0 : y0 + ch2, x0 : x0 + cw2]
+    if rng.random() < 0.5:
+        crop = crop[:, ::-1]
+    interp = cv2.INTER_AREA if cw2 > width else cv2.INTER_CUBIC
+    return cv2.resize(np.ascontiguousarray(crop), (width, height), interpolation=interp)
+
+
+def mip_pyramid(texture: np.ndarray, levels: int = _MIP_LEVELS) -> list[np.ndarray]:
+    """Level 0 = texture; each next level halves both sides (texture sides must be
+    divisible by 2**(levels-1) for exact alignment; smaller levels stop early)."""
+    pyr = [texture]
+    for _ in range(levels - 1):
+        t = pyr[-1]
+        h, w = t.shape[:2]
+        if h % 2 or w % 2 or h < 8 or w < 8:
+            break
+        pyr.append(cv2.resize(t, (w // 2, h // 2), interpolation=cv2.INTER_AREA))
+    return pyr
