@@ -414,6 +414,19 @@ def test_video_errors(tmp_path):
     write_camera_yaml(tmp_path / "camera.yaml", PinholeCamera(64, 48, 40, 40, 32, 24))
     with pytest.raises(CalibrationError, match="says 64x48 but the video is 48x32"):
         open_sequence(video)
+    # A truncated file still claims all its frames; the missing ones fail when read.
+    write_camera_yaml(tmp_path / "camera.yaml", CAM)
+    cut = tmp_path / "cut.avi"
+    vw = cv2.VideoWriter(str(cut), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (W, H))
+    for i in range(10):
+        vw.write(texture(i))
+    vw.release()
+    data = cut.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    seq = open_sequence(cut)
+    seq.read(0)
+    with pytest.raises(SequenceError, match=r"cut\.avi: frame 9 of 10 could not be decoded"):
+        seq.read(9)
     bad = tmp_path / "broken.mp4"
     bad.write_bytes(b"definitely not a video")
     write_camera_yaml(tmp_path / "broken.yaml", CAM)
