@@ -461,10 +461,9 @@ def camera_from_dict(d: Mapping[str, Any]) -> Camera:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
             raise ValueError(f"camera distortion must be a list of numbers, got {list(dist)!r}")
     args = [d[k] for k in _KEYS[1:7]]
-    for key, v in zip(_KEYS[1:3], args[:2], strict=True):
-        # yaml gives ints; accept 640.0 too but nothing fractional.
-        if isinstance(v, float) and v.is_integer():
-            args[_KEYS[1:3].index(key)] = int(v)
+    for j in (0, 1):  # width, height: accept 640.0 too, but nothing fractional
+        if isinstance(args[j], float) and args[j].is_integer():
+            args[j] = int(args[j])
     if model in ("pinhole", "radtan", "plumb_bob"):
         if len(dist) == 0 or all(float(v) == 0.0 for v in dist):
             if len(dist) not in (0, 4, 5):
