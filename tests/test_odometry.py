@@ -196,3 +196,49 @@ def test_bad_input_raises_value_error():
 def test_config_defaults_are_a_dataclass():
     cfg = OdometryConfig()
     assert cfg.ransac_threshold_px > 0 and cfg.smoother.lag_keyframes >= 2
+
+
+def _klt_run(path, target=512):
+    """KLT tracks (the team's tracker through its registry) fed to the odometry."""
+    from tracker.registry import create_tracker
+    from vo_front.sequences import open_sequence
+
+    seq = open_sequence(path)
+    cam, trk = seq.camera, create_tracker("klt")
+    odo = Odometry(cam)
+    prev, pts, ids, nid = None, np.zeros((0, 2), np.float32), np.zeros(0, np.int64), 0
+    for frame in seq:
+        feat = trk.prepare(frame.image)
+        if prev is not None and len(pts):
+            out = trk.track(prev, pts, feat)
+            ok = out.status == 0
+            pts, ids = out.points[ok], ids[ok]
+        if len(pts) < target:
+            mask = np.full(feat.shape, 255, np.uint8)
+            for p in pts:
+                cv2.circle(mask, (int(p[0]), int(p[1])), 10, 0, -1)
+            det = trk.detect(feat, target - len(pts), mask=mask, min_distance=10)
+            pts = np.concatenate([pts, det.points]).astype(np.float32)
+            ids = np.concatenate([ids, np.arange(nid, nid + len(det.points))])
+            nid += len(det.points)
+        r = odo.update(frame.timestamp, ids, pts, cam.undistort_points(pts))
+        pts, ids = pts[r.inliers], ids[r.inliers]
+        prev = feat
+    return odo.trajectory(), seq.ground_truth
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name, bound_m",
+    # measured 0.41 cm / 1.12 cm; KLT + unit-step E chaining gave 1.9 / 3.5 cm (DESIGN.md)
+    [("tum_fr2_desk_20", 0.01), ("kitti00_0100_0119", 0.025)],
+)
+def test_real_sequences_with_klt(name, bound_m):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "sequences" / name
+    if not path.exists():
+        pytest.skip(f"{path} not present (shared real data)")
+    est, gt = _klt_run(path)
+    assert len(est) == len(gt) and np.all(np.isfinite(est.poses))
+    assert ate_rmse(est, gt) < bound_m
