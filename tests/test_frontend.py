@@ -152,3 +152,57 @@ def test_history_is_bounded():
     assert fe.table.history.shape[1] == 4
     assert max(len(t) for t in r.tails) == 4
     assert r.tracks.age.max() == 8
+
+
+# --------------------------------------------------------------------------- rendered data
+
+
+@pytest.fixture(scope="module")
+def forward_sequence(tmp_path_factory):
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    out = tmp_path_factory.mktemp("forward") / "seq"
+    cfg = SyntheticConfig(frames=40, width=320, height=240, profile="forward", seed=0)
+    return render_sequence(out, cfg)
+
+
+def test_pose_error_on_rendered_sequence(forward_sequence):
+    from geometry.metrics import absolute_trajectory_error, relative_pose_error
+    from vo_front.sequences import open_sequence
+
+    seq = open_sequence(forward_sequence)
+    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=300))
+    fe = Frontend(seq.camera, cfg)
+    results = [fe.process(f.image, f.timestamp) for f in seq]
+    assert all(r.pose is not None for r in results)
+    assert results[-1].state == "tracking"
+    assert sum(r.is_keyframe for r in results) >= 3
+    assert len(results[-1].landmarks) > 50
+    traj, gt = fe.trajectory(), seq.ground_truth
+    assert len(traj) == len(seq)
+    ate = absolute_trajectory_error(traj, gt, align="sim3")
+    path = float(np.sum(np.linalg.norm(np.diff(gt.positions, axis=0), axis=1)))
+    assert ate.rmse < 0.03 * path  # measured 0.7 % of the 1.3 m path
+    rpe = relative_pose_error(traj, gt, delta=1, align="sim3")
+    assert rpe.rot_rmse_deg < 0.5  # measured 0.07 deg
+    # Ids persist: most tracks of frame 20 are still alive 5 frames later with age + 5.
+    a, b = results[20].tracks, results[25].tracks
+    common, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
+    assert len(common) > 0.5 * len(a)
+    np.testing.assert_array_equal(b.age[ib], a.age[ia] + 5)
+
+
+def test_learned_tracker_runs_through_the_same_path(forward_sequence):
+    from vo_front.sequences import open_sequence
+
+    seq = open_sequence(forward_sequence)
+    cfg = FrontendConfig(tracker="transformer", redetect=RedetectConfig(target_tracks=200))
+    fe = Frontend(seq.camera, cfg)
+    results = [fe.process(seq[i].image, seq[i].timestamp) for i in range(4)]
+    assert fe.tracker.name != "klt"
+    assert len(results[0].tracks) > 50 and (results[0].tracks.status == "new").all()
+    for r in results[1:]:
+        assert np.count_nonzero(r.tracks.status == "tracked") > 0.3 * len(results[0].tracks)
+        assert r.pose is not None and r.timings_ms["prepare"] > 0
+    persisted = np.isin(results[0].tracks.ids, results[-1].tracks.ids)
+    assert persisted.any()

@@ -99,9 +99,10 @@ class FrameResult:
 
     @property
     def inlier_ratio(self) -> float:
-        """Inliers over tracked (not new) points; 0 when nothing was tracked."""
-        n = int(np.count_nonzero(~self.tracks.is_new)) + self.ended.count(EndReason.OUTLIER)
-        return float(self.num_inliers) / n if n else 0.0
+        """Share of the tracked (not new) points the odometry kept; 0 when none was tracked."""
+        kept = int(np.count_nonzero(~self.tracks.is_new))
+        n = kept + self.ended.count(EndReason.OUTLIER)
+        return kept / n if n else 0.0
 
 
 def _to_grey(image: np.ndarray, index: int) -> np.ndarray:
@@ -228,7 +229,8 @@ class Frontend:
         )
         timings["odometry"] = _ms(t)
         for key, value in (getattr(odo, "timings_ms", None) or {}).items():
-            timings[key] = float(value)
+            if key != "total":  # the odometry's own total is "odometry" here
+                timings[key] = float(value)
 
         inliers = np.asarray(odo.inliers, bool).reshape(-1)
         if len(inliers) != len(self.table):

@@ -3,14 +3,18 @@
 Every writer appends and flushes per frame, so a run that stops at frame k (Ctrl-C,
 an exception, a kill) leaves valid files for frames 0..k-1:
 
-- `TrajectoryWriter`: ``trajectory.txt``, TUM format, one pose per frame with a pose.
+- `TrajectoryWriter`: ``trajectory.txt``, TUM format, one pose per frame with a pose;
+  at the end of a completed run `finalize` swaps in the smoothed trajectory (the
+  online per-frame poses are kept as ``trajectory.online.txt``).
 - `TracksWriter`: ``tracks.csv``, one row per live track per frame
   (``frame,timestamp,id,u,v,x,y,vx,vy,age,status``; status ``new`` | ``tracked``).
 - `MetricsWriter`: ``metrics.json``, rewritten atomically every few frames with
   ``"partial": true`` and once more on `close`; with ground truth it adds ATE / RPE
   after Sim(3) alignment.
 
-An observer has ``on_frame(result, gt_pose=None)`` and ``close(partial=False)``.
+An observer has ``on_frame(result, gt_pose=None)`` and ``close(partial=False)``;
+``finalize(trajectory)`` (optional) receives the final smoothed trajectory before
+``close`` when a run completes.
 """
 
 from __future__ import annotations
@@ -63,6 +67,22 @@ class TrajectoryWriter:
         self._last_t = result.timestamp
         self.count += 1
 
+    def finalize(self, trajectory) -> None:
+        """Replace the per-frame (online) poses by the final smoothed ``trajectory``.
+
+        The file is swapped atomically; the online poses stay in ``<name>.online.txt``.
+        """
+        from geometry.trajectory import write_tum
+
+        if len(trajectory) == 0:
+            return
+        self.close()
+        online = self.path.with_name(self.path.stem + ".online" + self.path.suffix)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        write_tum(tmp, trajectory)
+        os.replace(self.path, online)
+        os.replace(tmp, self.path)
+
     def close(self, partial: bool = False) -> None:
         if not self._f.closed:
             self._f.close()
@@ -110,7 +130,7 @@ def compute_metrics(
 ) -> dict[str, Any]:
     """ATE RMSE / RPE (delta 1 frame) after Sim(3) alignment, and the GT path length.
 
-    Returns an ``{"gt_error": message}`` dict where the poses cannot be compared.
+    Where the poses cannot be compared the metric keys are None and ``gt_error`` says why.
     """
     from geometry.metrics import (
         absolute_trajectory_error,
@@ -119,8 +139,12 @@ def compute_metrics(
     )
     from geometry.trajectory import Trajectory
 
+    def failed(why: str) -> dict[str, Any]:
+        keys = ("ate_rmse", "rpe_trans", "rpe_rot_deg", "path_length")
+        return {**dict.fromkeys(keys), "gt_error": why, "gt_frames": len(timestamps)}
+
     if len(timestamps) < 3:
-        return {"gt_error": f"only {len(timestamps)} frames with pose and ground truth (need 3)"}
+        return failed(f"only {len(timestamps)} frames with pose and ground truth (need 3)")
     try:
         est = Trajectory(timestamps, est_poses)
         ref = Trajectory(timestamps, gt_poses)
@@ -128,7 +152,7 @@ def compute_metrics(
         rpe = relative_pose_error(est, ref, delta=1, align="sim3")
         length = path_length(ref)
     except (ValueError, np.linalg.LinAlgError) as exc:
-        return {"gt_error": str(exc)}
+        return failed(str(exc))
     out = {
         "ate_rmse": ate.rmse,
         "ate_max": ate.max,
@@ -172,7 +196,16 @@ class MetricsWriter:
         self._ts: list[float] = []
         self._est: list[np.ndarray] = []
         self._gt: list[np.ndarray] = []
+        self._final = None  # smoothed Trajectory given by finalize()
         self._closed = False
+
+    def start(self) -> None:
+        """Reset the clock (call right before the first frame) for the frames/s figure."""
+        self._t0 = self._t_last = time.perf_counter()
+
+    def finalize(self, trajectory) -> None:
+        """Use the final smoothed ``trajectory`` for the ground-truth metrics."""
+        self._final = trajectory
 
     def on_frame(self, result: FrameResult, gt_pose: np.ndarray | None = None) -> None:
         self.frames += 1
@@ -221,10 +254,32 @@ class MetricsWriter:
             "ended_by_reason": dict(self._ended),
             "timings_ms_mean": {k: float(np.mean(v)) for k, v in self._timings.items()},
         }
+        total = self._timings.get("total")
+        out["frontend_fps"] = 1e3 / float(np.mean(total)) if total else 0.0
         if with_gt and self._ts:
-            out.update(compute_metrics(np.array(self._ts), np.stack(self._est), np.stack(self._gt)))
+            ts, online, gt = np.array(self._ts), np.stack(self._est), np.stack(self._gt)
+            final = self._final_poses(ts)
+            if final is not None:
+                out.update(compute_metrics(ts, final, gt))
+                out["trajectory"] = "smoothed"
+                on = compute_metrics(ts, online, gt)
+                for key in ("ate_rmse", "rpe_trans", "rpe_rot_deg"):
+                    out[key + "_online"] = on.get(key)
+            else:
+                out.update(compute_metrics(ts, online, gt))
+                out["trajectory"] = "online"
         out.update(self.extra)
         return out
+
+    def _final_poses(self, ts: np.ndarray) -> np.ndarray | None:
+        """Poses of the final trajectory at ``ts`` (None unless it covers all of them)."""
+        if self._final is None or len(self._final) == 0:
+            return None
+        index = {float(t): i for i, t in enumerate(self._final.timestamps)}
+        rows = [index.get(float(t)) for t in ts]
+        if any(r is None for r in rows):
+            return None
+        return self._final.poses[np.array(rows)]
 
     def write(self, partial: bool = False, with_gt: bool = True) -> dict[str, Any]:
         data = self.summary(partial=partial, with_gt=with_gt)

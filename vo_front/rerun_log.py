@@ -12,6 +12,8 @@ What the recording holds (timelines ``frame`` (sequence) and ``time`` (seconds))
                                 failure, grey = left the image / invalid / reset
 ``world/camera/image/tails``    LineStrips2D, each track's last ``tail_length`` positions
 ``world/trajectory``            LineStrips3D of the estimated camera centres so far
+``world/trajectory_smoothed``   LineStrips3D, the final smoothed trajectory (static, when
+                                the run completes)
 ``world/keyframes``             Points3D of the keyframe camera centres
 ``world/landmarks``             Points3D of the triangulated landmarks
 ``world/ground_truth``          LineStrips3D, ground truth Sim(3)-aligned onto the estimate
@@ -212,6 +214,16 @@ class RerunLogger:
         self.rec.log(
             "world/ground_truth",
             rr.LineStrips3D([aligned], colors=[(255, 255, 255)], radii=0.003),
+            static=True,
+        )
+
+    def finalize(self, trajectory) -> None:
+        """Log the final smoothed trajectory (static ``world/trajectory_smoothed``)."""
+        if self._closed or len(trajectory) == 0:
+            return
+        self.rec.log(
+            "world/trajectory_smoothed",
+            rr.LineStrips3D([trajectory.positions], colors=[(0, 220, 220)], radii=0.004),
             static=True,
         )
 

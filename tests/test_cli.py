@@ -1,0 +1,137 @@
+"""The vo-front CLI: outputs, metrics keys, interrupted runs, --out collisions, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from geometry.trajectory import read_tum
+from vo_front import cli
+from vo_front.frontend import Frontend
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("frames", "poses", "fps", "mean_tracks", "mean_track_length")
+GT_KEYS = ("ate_rmse", "rpe_trans", "rpe_rot_deg", "path_length")
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    out = tmp_path_factory.mktemp("cli") / "seq"
+    cfg = SyntheticConfig(frames=24, width=240, height=180, profile="forward", seed=1)
+    return render_sequence(out, cfg)
+
+
+def _entities(path) -> set[str]:
+    import rerun as rr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {c.entity_path for c in rr.chunk.RrdReader(path).stream().to_chunks()}
+
+
+def test_writes_every_output(sequence, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main([str(sequence), "--tracker", "klt", "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    for k in KEYS + GT_KEYS:
+        assert k in m and m[k] is not None, k
+    assert m["frames"] == 24 and m["poses"] == 24 and m["partial"] is False
+    assert m["mean_tracks"] > 50 and m["mean_track_length"] > 2
+    assert m["path_length"] > 0 and m["ate_rmse"] < 0.1 * m["path_length"]
+    traj = read_tum(out / "trajectory.txt")
+    assert len(traj) == 24
+    assert len(read_tum(out / "trajectory.online.txt")) == 24
+    lines = (out / "tracks.csv").read_text().splitlines()
+    assert lines[0] == "frame,timestamp,id,u,v,x,y,vx,vy,age,status"
+    rows = [r.split(",") for r in lines[1:]]
+    assert {r[0] for r in rows} == {str(i) for i in range(24)}
+    assert {r[-1] for r in rows} == {"new", "tracked"}
+    ents = _entities(out / "recording.rrd")
+    assert {"/world/camera/image", "/world/camera/image/tracks", "/world/trajectory"} <= ents
+    assert "/world/ground_truth" in ents
+
+
+def test_out_collision_and_overwrite(sequence, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = [str(sequence), "--tracker", "klt", "--out", str(out), "--quiet", "--no-rerun"]
+    args += ["--max-frames", "3"]
+    assert cli.main(args) == 0
+    assert not (out / "recording.rrd").exists()
+    capsys.readouterr()
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not empty" in err[0] and "--overwrite" in err[0]
+    assert cli.main(args + ["--overwrite"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["frames"] == 3
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt, RuntimeError])
+def test_interrupted_run_leaves_valid_outputs(sequence, tmp_path, monkeypatch, stop):
+    real = Frontend.process
+
+    def process(self, image, timestamp):
+        if self.frame_index == 7:
+            raise stop("stop at frame 7")
+        return real(self, image, timestamp)
+
+    monkeypatch.setattr(Frontend, "process", process)
+    out = tmp_path / "run"
+    argv = [str(sequence), "--tracker", "klt", "--out", str(out), "--quiet"]
+    if stop is KeyboardInterrupt:
+        assert cli.main(argv) == 130
+    else:
+        with pytest.raises(RuntimeError):
+            cli.main(argv)
+    traj = read_tum(out / "trajectory.txt")
+    assert len(traj) == 7 and np.isfinite(traj.poses).all()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["partial"] is True and m["frames"] == 7
+    lines = (out / "tracks.csv").read_text().splitlines()
+    assert lines[-1].split(",")[0] == "6"
+    assert "/world/camera/image/tracks" in _entities(out / "recording.rrd")
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    assert cli.main([str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vo-front: error:") and "missing" in err[0]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert cli.main([str(empty), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0]
+    assert not (tmp_path / "o").exists()  # nothing written for a bad sequence
+
+
+def test_builtin_synthetic_sequence(tmp_path, monkeypatch):
+    monkeypatch.setattr(cli, "SYNTHETIC_SIZE", (160, 120))
+    out = tmp_path / "syn"
+    argv = ["--out", str(out), "--tracker", "klt", "--synthetic-frames", "8", "--quiet"]
+    assert cli.main(argv + ["--no-rerun"]) == 0
+    assert (out / "sequence" / "rgb.txt").exists()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["frames"] == 8 and "ate_rmse" in m
+
+
+def test_console_script_and_example_wrapper():
+    exe = shutil.which("vo-front")
+    if exe is None:
+        pytest.skip("vo-front console script not installed (pip install -e .)")
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "--tracker" in r.stdout and "--max-frames" in r.stdout
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "run_sequence.py"), "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "--no-rerun" in r.stdout

@@ -1,0 +1,264 @@
+"""``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
+
+    vo-front [SEQ] [--tracker transformer|klt] [--max-frames N] [--no-rerun]
+             [--out DIR] [--overwrite] [--quiet]
+
+SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
+synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
+Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM),
+``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``) and ``metrics.json``.
+Every file is written as the run goes, so a run stopped early (Ctrl-C, an error) leaves
+valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``.
+
+Exit status: 0 done, 2 bad input (one ``vo-front: error: ...`` line, no traceback),
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from collections.abc import Sequence as _Seq
+from pathlib import Path
+
+from tracker.errors import TrackerError
+from vo_front.errors import VoFrontError
+
+__all__ = ["OUTPUT_FILES", "build_parser", "main", "run"]
+
+OUTPUT_FILES = (
+    "trajectory.txt",
+    "trajectory.online.txt",
+    "tracks.csv",
+    "metrics.json",
+    "recording.rrd",
+)
+SYNTHETIC_FRAMES = 200
+SYNTHETIC_SIZE = (480, 360)  # width, height of the built-in sequence
+
+
+class OutputDirError(VoFrontError, ValueError):
+    """The --out directory cannot be used (exists and is not empty, or not writable)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="vo-front",
+        description="Run the monocular VO front-end on a sequence (or the built-in synthetic one).",
+    )
+    p.add_argument(
+        "sequence",
+        nargs="?",
+        type=Path,
+        help="sequence folder or video (TUM, KITTI, EuRoC, image folder, video); "
+        "omit to render and run the built-in synthetic sequence",
+    )
+    p.add_argument(
+        "--tracker",
+        choices=("transformer", "klt"),
+        default="transformer",
+        help="keypoint tracker (default: transformer, the learned tracker)",
+    )
+    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
+    p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output folder (default: out/<sequence name>)",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace the outputs of an earlier run in --out"
+    )
+    p.add_argument(
+        "--synthetic-frames",
+        type=int,
+        default=SYNTHETIC_FRAMES,
+        metavar="N",
+        help=f"frames of the built-in synthetic sequence (default {SYNTHETIC_FRAMES})",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    return p
+
+
+def _check_out(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise OutputDirError(f"--out {out}: exists and is not a folder; choose another --out")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise OutputDirError(
+            f"--out {out}: folder exists and is not empty; pass --overwrite to replace "
+            "an earlier run's outputs, or choose another --out"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputDirError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    for name in OUTPUT_FILES:
+        (out / name).unlink(missing_ok=True)
+
+
+def _render_builtin(out: Path, frames: int, quiet: bool) -> Path:
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    seq_dir = out / "sequence"
+    if seq_dir.exists():
+        shutil.rmtree(seq_dir)
+    w, h = SYNTHETIC_SIZE
+    cfg = SyntheticConfig(frames=frames, profile="handheld", width=w, height=h, seed=0)
+    if not quiet:
+        print(
+            f"vo-front: rendering the built-in synthetic sequence ({frames} frames, "
+            f"{w}x{h}) into {seq_dir}",
+            file=sys.stderr,
+        )
+    t0 = time.perf_counter()
+    path = render_sequence(seq_dir, cfg)
+    if not quiet:
+        print(f"vo-front: rendered in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return Path(path)
+
+
+def _progress(total: int, quiet: bool):
+    if quiet:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is optional; run without a bar
+        return None
+    return tqdm(total=total, unit="frame", dynamic_ncols=True, file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Run one sequence with parsed ``args``; returns the final metrics dict."""
+    from vo_front.frontend import Frontend, FrontendConfig
+    from vo_front.outputs import MetricsWriter, TracksWriter, TrajectoryWriter
+    from vo_front.sequences import open_sequence
+
+    if args.max_frames is not None and args.max_frames < 1:
+        raise VoFrontError(f"--max-frames {args.max_frames}: must be a positive frame count")
+    if args.synthetic_frames < 2:
+        raise VoFrontError(f"--synthetic-frames {args.synthetic_frames}: use at least 2")
+    if args.sequence is None:
+        out = args.out or Path("out") / "synthetic"
+        _check_out(out, args.overwrite)
+        seq_path = _render_builtin(out, args.synthetic_frames, args.quiet)
+        seq = open_sequence(seq_path)
+    else:
+        if not args.sequence.exists():
+            raise VoFrontError(
+                f"sequence {args.sequence}: no such file or folder; pass a sequence folder "
+                "or video, or no argument for the built-in synthetic sequence"
+            )
+        out = args.out or Path("out") / args.sequence.resolve().name
+        seq_path = args.sequence
+        seq = open_sequence(seq_path)  # fail on a bad sequence before touching --out
+        _check_out(out, args.overwrite)
+    n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+    frontend = Frontend(seq.camera, FrontendConfig(tracker=args.tracker))
+
+    name = Path(seq_path).resolve().name
+    metrics = MetricsWriter(
+        out / "metrics.json",
+        extra={"sequence": str(seq_path), "tracker": args.tracker, "sequence_frames": len(seq)},
+    )
+    observers: list = [TrajectoryWriter(out / "trajectory.txt"), TracksWriter(out / "tracks.csv")]
+    if not args.no_rerun:
+        from vo_front.rerun_log import RerunLogger
+
+        observers.append(RerunLogger(out / "recording.rrd", seq.camera, recording_name=name))
+    observers.append(metrics)
+
+    bar = _progress(n, args.quiet)
+    done = 0
+    metrics.start()
+    t0 = time.perf_counter()
+    completed = False
+    try:
+        for i in range(n):
+            try:
+                frame = seq[i]
+            except VoFrontError as exc:  # unreadable / missing frame: note it, go on
+                result = frontend.skip(_guess_timestamp(seq, i), f"frame {i}: {exc}; skipped")
+                gt = None
+            else:
+                result = frontend.process(frame.image, frame.timestamp)
+                gt = frame.gt_pose
+            for obs in observers:
+                obs.on_frame(result, gt)
+            done += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(
+                    fps=f"{done / (time.perf_counter() - t0):.1f}",
+                    tracks=len(result.tracks),
+                    state=result.state,
+                )
+        trajectory = frontend.trajectory()  # smoothed poses of every processed frame
+        for obs in observers:
+            if hasattr(obs, "finalize"):
+                obs.finalize(trajectory)
+        completed = True
+    finally:
+        if bar is not None:
+            bar.close()
+        seq.close()
+        for obs in observers:
+            try:
+                obs.close(partial=not completed)
+            except Exception as exc:  # keep closing the others; report, do not mask
+                print(
+                    f"vo-front: warning: closing {type(obs).__name__} failed: {exc}",
+                    file=sys.stderr,
+                )
+    summary = metrics.summary(partial=False)
+    summary["out"] = str(out)
+    return summary
+
+
+def _guess_timestamp(seq, i: int) -> float:
+    ts = getattr(seq, "timestamps", None)
+    if ts is not None and i < len(ts):
+        return float(ts[i])
+    return float(i)
+
+
+def _print_summary(m: dict) -> None:
+    parts = [
+        f"{m['frames']} frames",
+        f"{m['poses']} poses",
+        f"{m['fps']:.1f} frames/s",
+        f"{m['mean_tracks']:.0f} tracks/frame",
+        f"mean track length {m['mean_track_length']:.1f}",
+    ]
+    if m.get("ate_rmse") is not None:
+        parts.append(f"ATE {m['ate_rmse']:.4f} (path {m['path_length']:.2f})")
+        parts.append(f"RPE {m['rpe_trans']:.4f} / {m['rpe_rot_deg']:.3f} deg")
+    print("vo-front: " + ", ".join(parts), file=sys.stderr)
+    print(f"vo-front: outputs in {m['out']}", file=sys.stderr)
+
+
+def main(argv: _Seq[str] | None = None) -> int:
+    """Console entry point; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        metrics = run(args)
+    except (VoFrontError, TrackerError) as exc:
+        print(f"vo-front: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "vo-front: interrupted; the outputs hold the frames done (metrics.json "
+            'has "partial": true)',
+            file=sys.stderr,
+        )
+        return 130
+    if not args.quiet:
+        _print_summary(metrics)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
