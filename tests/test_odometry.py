@@ -41,10 +41,21 @@ def _motion(kind: str, n: int, step: float = 0.05) -> np.ndarray:
     return np.stack(poses)
 
 
-def make_tracks(poses, noise_px=0.5, seed=0, n_points=1500, max_tracks=250, end_prob=0.02):
-    """Project random landmarks; tracks end (leave image, or at random) and new ids start."""
+def make_tracks(
+    poses, noise_px=0.5, seed=0, n_points=1500, max_tracks=250, end_prob=0.02, surround=False
+):
+    """Project random landmarks; tracks end (leave image, or at random) and new ids start.
+
+    Landmarks fill a box ahead of the start pose, or with ``surround`` a shell 4-12 units
+    around the origin (for long turns).
+    """
     rng = np.random.default_rng(seed)
-    pts = rng.uniform([-6, -3, 3], [6, 3, 12], (n_points, 3))
+    if surround:
+        d = rng.normal(size=(4 * n_points, 3))
+        d[:, 1] *= 0.3
+        pts = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(4, 12, (4 * n_points, 1))
+    else:
+        pts = rng.uniform([-6, -3, 3], [6, 3, 12], (n_points, 3))
     frames, track_of, next_id = [], {}, 0
     for i, T in enumerate(poses):
         cTw = np.linalg.inv(T)
@@ -178,6 +189,37 @@ def test_lost_tracking_reinitialises_and_keeps_every_frame():
     # the trajectory stays continuous across the gap: no jump larger than a few steps
     steps = np.linalg.norm(np.diff(est.positions, axis=0), axis=1)
     assert steps[28:40].max() < 5 * np.median(steps[5:28]) + 1e-9
+
+
+@pytest.mark.slow
+def test_long_turn_then_reinitialised_map_keeps_the_scale():
+    """Translate, turn in place until every landmark is gone, translate again."""
+    poses, c, yaw = [], np.zeros(3), 0.0
+    for i in range(120):
+        if i < 30:
+            c = c + [0.05, 0, 0]
+        elif i < 70:
+            yaw += 0.03
+        else:
+            c = c + cv2.Rodrigues(np.array([0, yaw, 0.0]))[0] @ np.array([0.05, 0, 0.015])
+        poses.append(_pose(c.copy(), yaw))
+    poses = np.stack(poses)
+    odo, results = run(make_tracks(poses, surround=True))
+    states = [r.state for r in results]
+    assert "rotation" in states[35:70]
+    assert states[-1] == "tracking"
+    lost = [i for i, s in enumerate(states) if s == "lost"]
+    if lost:  # reinitialised: the message says how the new map's scale was set
+        assert any("scale aligned" in r.message for r in results[lost[0] :])
+    est, gt = odo.trajectory(), gt_traj(poses)
+    assert ate_rmse(est, gt) < 0.03 * path_length(gt)
+    # the camera centre stays put while turning
+    s = estimate_alignment(est, gt)[0]
+    centre = est.positions[31:69] * s
+    assert np.linalg.norm(centre - centre[0], axis=1).max() < 0.05
+    # step length before the turn and after the new map agree within 10 %
+    step = np.linalg.norm(np.diff(est.positions, axis=0), axis=1)
+    assert abs(np.median(step[100:]) / np.median(step[5:28]) - 1.0) < 0.1
 
 
 def test_bad_input_raises_value_error():

@@ -42,6 +42,7 @@ class OdometryConfig:
     stationary_flow_px: float = 1.0  # median flow vs last keyframe below this: stationary
     rotation_parallax_px: float = 1.0  # rotation-only residual below this (and turning): rotation
     rotation_min_deg: float = 0.5
+    rotation_fallback_px: float = 2.0  # PnP failed: rotation about the keyframe if this fits
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
 
@@ -76,6 +77,7 @@ class _Keyframe:
     pose: np.ndarray  # world_T_camera, updated by the smoother
     ids: np.ndarray  # observed track ids (inliers)
     normalized: np.ndarray  # (M,2)
+    moving: bool = True  # made while translating (False: rotation / fallback keyframes)
 
 
 def _inv(T: np.ndarray) -> np.ndarray:
@@ -321,12 +323,13 @@ class Odometry:
         return self._result(pose, inliers, True, "initializing", msg, timings)
 
     def _init_scale(self, timestamp: float, kf: _Keyframe) -> tuple[float, str]:
-        if self._scale_hint is None:
+        """Length of the initial baseline: 1 for the first map; after a loss, the old speed."""
+        if not self._reinit_note:
             return 1.0, ""
         dt = timestamp - self._frames[kf.frame].timestamp
-        scale = self._scale_hint * dt
+        scale = self._scale_hint * dt if self._scale_hint is not None else np.nan
         if not np.isfinite(scale) or scale <= 0:
-            return 1.0, "; scale NOT aligned to the previous map"
+            return 1.0, "; new map scale NOT aligned to the previous one (no speed estimate)"
         return float(scale), "; scale aligned to the previous map by its last speed"
 
     def _resolve_pending(self, kf_frame: int) -> None:
@@ -418,14 +421,16 @@ class Odometry:
             and _angle_deg(rot.R) > cfg.rotation_min_deg
         )
         if not ok:
-            if rotating:
+            fits = rot is not None and rot_resid < cfg.rotation_fallback_px
+            if fits and len(ib) >= cfg.min_tracks:
                 pose = kf.pose.copy()
                 pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
                 self._add_frame(timestamp, pose, self._next_kf - 1)
                 msg = "rotation only: too few landmarks, rotation about the keyframe centre"
                 is_kf = len(ib) < cfg.keyframe_track_ratio * len(kf.ids)
                 if is_kf:
-                    self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+                    key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+                    self._keyframes[key].moving = False
                     msg += "; keyframe"
                 return self._result(pose, inliers, is_kf, "rotation", msg, timings)
             return self._lost(index, timestamp, ids, nrm, inliers, timings, int(has.sum()))
@@ -449,6 +454,7 @@ class Odometry:
         if not make_kf:
             return self._result(pose, inliers, False, state, msg, timings)
         key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        self._keyframes[key].moving = not rotating
         tic = time.perf_counter()
         new = self._triangulate_new(key)
         timings["triangulation"] = 1e3 * (time.perf_counter() - tic)
@@ -571,13 +577,13 @@ class Odometry:
         return self._result(pose, inliers, True, "lost", msg, timings)
 
     def _speed(self) -> float | None:
-        keys = sorted(self._keyframes)[-6:]
-        if len(keys) < 2:
-            return None
-        a, b = self._keyframes[keys[0]], self._keyframes[keys[-1]]
-        dt = self._frames[b.frame].timestamp - self._frames[a.frame].timestamp
-        dist = sum(
-            np.linalg.norm(self._keyframes[k2].pose[:3, 3] - self._keyframes[k1].pose[:3, 3])
-            for k1, k2 in zip(keys[:-1], keys[1:], strict=True)
-        )
-        return float(dist / dt) if dt > 0 else None
+        """Median map units per second of the last keyframe steps made while translating."""
+        keys = sorted(self._keyframes)[-12:]
+        speeds = []
+        for k1, k2 in zip(keys[:-1], keys[1:], strict=True):
+            a, b = self._keyframes[k1], self._keyframes[k2]
+            dt = self._frames[b.frame].timestamp - self._frames[a.frame].timestamp
+            if a.moving and b.moving and dt > 0:
+                speeds.append(float(np.linalg.norm(b.pose[:3, 3] - a.pose[:3, 3])) / dt)
+        speeds = speeds[-6:]
+        return float(np.median(speeds)) if speeds and np.median(speeds) > 0 else None
