@@ -98,6 +98,41 @@ def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, 3))
 
 
+def _row_spans(Q: np.ndarray, rows: int, inv_near: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per bbox row, the x interval [xl, xr] where the quad's inside test holds.
+
+    With ``q = Q (x, y, 1)``: ``-eps q2 <= q0 <= (1 + eps) q2``, the same for q1, and
+    ``q2 < 1 / near``; each is linear in x for a fixed row. (``q2 > 0`` follows from
+    the z-test against a buffer initialised to 0.) Empty rows get xl > xr.
+    """
+    y = np.arange(rows, dtype=np.float64)
+    A = Q[:, 0]
+    B = Q[:, 1][:, None] * y + Q[:, 2][:, None]  # (3, rows)
+    e = _EPS
+    alpha = np.array(
+        [A[0] + e * A[2], (1 + e) * A[2] - A[0], A[1] + e * A[2], (1 + e) * A[2] - A[1], -A[2]]
+    )
+    beta = np.stack(
+        [
+            B[0] + e * B[2],
+            (1 + e) * B[2] - B[0],
+            B[1] + e * B[2],
+            (1 + e) * B[2] - B[1],
+            inv_near - B[2],
+        ]
+    )  # (5, rows); need a x + b >= 0
+    xl = np.full(rows, -np.inf)
+    xr = np.full(rows, np.inf)
+    for a, b in zip(alpha, beta, strict=True):
+        if a > 0:
+            xl = np.maximum(xl, -b / a)
+        elif a < 0:
+            xr = np.minimum(xr, -b / a)
+        else:
+            xr = np.where(b < 0, -np.inf, xr)
+    return np.ceil(xl), np.floor(xr)
+
+
 def render_planes(
     planes: PlaneSet,
     K: np.ndarray,
@@ -114,7 +149,7 @@ def render_planes(
     R, C = world_T_cam[:3, :3], world_T_cam[:3, 3]
     corners_c = (planes.corners() - C) @ R  # (P, 4, 3): R^T (X - C)
     fx, fy = K[0, 0], K[1, 1]
-    inv_near = np.float32(1.0 / near)
+    inv_near = 1.0 / near
     for i in np.flatnonzero(front):
         poly = corners_c[i]
         z = poly[:, 2]
@@ -132,16 +167,28 @@ def render_planes(
         y1 = min(int(np.ceil(uv[:, 1].max())) + 2, height)
         if x1 <= x0 or y1 <= y0:
             continue
+        Q = Minv[i] @ np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])  # bbox px -> (s,t,1)/z
+        xl, xr = _row_spans(Q, y1 - y0, inv_near)
+        xl, xr = np.maximum(xl, 0.0), np.minimum(xr, float(x1 - x0 - 1))
+        rows = np.flatnonzero(xl <= xr)
+        if len(rows) == 0:
+            continue
+        # tighten the box to the rows / columns the quad really covers
+        r0, r1 = int(rows[0]), int(rows[-1]) + 1
+        c0 = max(int(np.ceil(xl[r0:r1].min())), 0)
+        c1 = min(int(np.floor(xr[r0:r1].max())) + 1, x1 - x0)
+        if c1 <= c0:
+            continue
+        bx0, by0, bw, bh = x0 + c0, y0 + r0, c1 - c0, r1 - r0
+        Q = Q @ np.array([[1.0, 0, c0], [0, 1.0, r0], [0, 0, 1.0]])
+        xl, xr = xl[r0:r1] - c0, xr[r0:r1] - c0
         # mip level from the least minified vertex
         texels_per_px = planes.texels_per_metre[i] * poly[:, 2].min() / min(fx, fy)
         pyr = planes.textures[i]
         level = int(np.clip(np.floor(np.log2(max(texels_per_px, 1e-9)) + 0.3), 0, len(pyr) - 1))
         tex = pyr[level]
         th, tw = tex.shape[:2]
-        T = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
-        Q = Minv[i] @ T  # bbox pixel -> (s, t, 1) / z
         A = np.array([[tw, 0, -0.5], [0, th, -0.5], [0, 0, 1.0]])
-        bw, bh = x1 - x0, y1 - y0
         warped = cv2.warpPerspective(
             tex,
             A @ Q,
@@ -151,22 +198,17 @@ def render_planes(
         )
         xs = np.arange(bw, dtype=np.float32)
         ys = np.arange(bh, dtype=np.float32)
-        Qf = Q.astype(np.float32)
-        q2 = Qf[2, 0] * xs[None, :] + (Qf[2, 1] * ys + Qf[2, 2])[:, None]
-        q0 = Qf[0, 0] * xs[None, :] + (Qf[0, 1] * ys + Qf[0, 2])[:, None]
-        q1 = Qf[1, 0] * xs[None, :] + (Qf[1, 1] * ys + Qf[1, 2])[:, None]
-        zv = zbuf[y0:y1, x0:x1]
-        lo = q2 * np.float32(-_EPS)
-        hi = q2 * np.float32(1 + _EPS)
+        q2 = (
+            np.float32(Q[2, 0]) * xs[None, :]
+            + (np.float32(Q[2, 1]) * ys + np.float32(Q[2, 2]))[:, None]
+        )
+        zv = zbuf[by0 : by0 + bh, bx0 : bx0 + bw]
         mask = q2 > zv
-        mask &= q2 < inv_near
-        mask &= q0 >= lo
-        mask &= q0 <= hi
-        mask &= q1 >= lo
-        mask &= q1 <= hi
+        mask &= xs[None, :] >= xl.astype(np.float32)[:, None]
+        mask &= xs[None, :] <= xr.astype(np.float32)[:, None]
         np.copyto(zv, q2, where=mask)
-        np.copyto(image[y0:y1, x0:x1], warped, where=mask[:, :, None])
-        pid[y0:y1, x0:x1][mask] = i
+        np.copyto(image[by0 : by0 + bh, bx0 : bx0 + bw], warped, where=mask[:, :, None])
+        pid[by0 : by0 + bh, bx0 : bx0 + bw][mask] = i
     return RenderBuffers(image, zbuf, pid)
 
 

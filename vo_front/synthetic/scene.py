@@ -24,7 +24,7 @@ __all__ = ["ROOM_HALF", "Box", "SyntheticScene", "make_camera"]
 ROOM_HALF = (4.0, 1.5, 4.0)  # half extents x, y, z
 _PANEL = 2.7  # approximate panel size of walls, floor and ceiling (one texture each)
 _MAX_TEX = 1024
-_LIGHT = np.array([0.3, -1.0, 0.2]) / np.linalg.norm([0.3, -1.0, 0.2])
+_LIGHT = np.array([0.5, -0.8, 0.35]) / np.linalg.norm([0.5, -0.8, 0.35])
 _DOWN = np.array([0.0, 1.0, 0.0])
 
 
@@ -175,8 +175,8 @@ class SyntheticScene:
             else:
                 tex = procedural_texture(tex_rng, tw, th)
             n = np.cross(v, u)
-            n /= np.linalg.norm(n)
-            shade = 0.6 + 0.4 * max(0.0, float(n @ _LIGHT)) + tex_rng.uniform(-0.08, 0.08)
+            n /= np.linalg.norm(n)  # half-Lambert shading: faces of a box differ in brightness
+            shade = 0.45 + 0.55 * (0.5 + 0.5 * float(n @ _LIGHT)) + tex_rng.uniform(-0.05, 0.05)
             tex = np.clip(tex.astype(np.float32) * shade, 0, 255).astype(np.uint8)
             texs.append(mip_pyramid(tex))
         planes = PlaneSet(

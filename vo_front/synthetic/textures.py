@@ -25,21 +25,23 @@ __all__ = [
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
 _MIP_LEVELS = 4
+_RADII = np.array([3, 6, 12, 24, 48])  # shape sizes in texels, small ones most common
+_P_RADII = np.array([0.4, 0.3, 0.17, 0.09, 0.04])
 
 
 def _colour(rng: np.random.Generator) -> tuple[int, int, int]:
     return tuple(int(v) for v in rng.integers(0, 256, size=3))  # type: ignore[return-value]
 
 
-def _noise(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
-    """Multi-scale colour value noise in [0, 1], float32 (h, w, 3)."""
-    out = np.zeros((h, w, 3), np.float32)
+def _noise(rng: np.random.Generator, h: int, w: int, channels: int = 2) -> np.ndarray:
+    """Multi-scale value noise in [0, 1], float32 (h, w, channels)."""
+    out = np.zeros((h, w, channels), np.float32)
     total = 0.0
     for octave, cell in enumerate((128, 64, 32, 16, 8, 4)):
         gh, gw = max(2, h // cell + 2), max(2, w // cell + 2)
-        grid = rng.random((gh, gw, 3), dtype=np.float32)
+        grid = rng.random((gh, gw, channels), dtype=np.float32)
         amp = 0.75**octave
-        out += amp * cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+        out += amp * cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC).reshape(out.shape)
         total += amp
     out /= total
     lo, hi = out.min(), out.max()
@@ -49,40 +51,51 @@ def _noise(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
 def procedural_texture(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
     """A rich, corner-rich BGR uint8 texture of the given size."""
     w, h = int(width), int(height)
-    c0, c1 = np.array(_colour(rng), np.float32), np.array(_colour(rng), np.float32)
+    c0, c1, c2 = (np.array(_colour(rng), np.float32) for _ in range(3))
     n = _noise(rng, h, w)
-    img = (c0 * (1 - n) + c1 * n).clip(0, 255).astype(np.uint8)
+    base = c0 + (c1 - c0) * n[:, :, :1] + (c2 - c0) * (0.6 * n[:, :, 1:] - 0.3)
+    img = base.clip(0, 255).astype(np.uint8)
     area = w * h
-    n_shapes = int(np.clip(area / 700, 30, 1500))
-    radii = (4, 8, 16, 32, 64)
-    p_radii = np.array([0.4, 0.3, 0.17, 0.09, 0.04])
-    for _ in range(n_shapes):
-        kind = rng.integers(0, 6)
-        r = int(rng.choice(radii, p=p_radii) * rng.uniform(0.6, 1.5)) + 2
-        cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
-        col = _colour(rng)
+    n_shapes = int(np.clip(area / 280, 40, 4000))
+    # draw all random numbers at once (per-shape generator calls dominate otherwise)
+    kinds = rng.integers(0, 6, n_shapes)
+    radii = (rng.choice(_RADII, n_shapes, p=_P_RADII) * rng.uniform(0.6, 1.5, n_shapes)).astype(
+        np.int64
+    ) + 2
+    centres = rng.integers(0, [w, h], (n_shapes, 2))
+    cols = rng.integers(0, 256, (n_shapes, 3))
+    offsets = rng.uniform(-1, 1, (n_shapes, 2))
+    verts = rng.integers(3, 7, n_shapes)
+    angles = rng.uniform(0, 2 * np.pi, (n_shapes, 6))
+    spread = rng.uniform(0.4, 1.6, (n_shapes, 6))
+    thick = rng.integers(1, 4, n_shapes)
+    letters = rng.integers(65, 91, (n_shapes, 3))
+    n_letters = rng.integers(1, 4, n_shapes)
+    for k in range(n_shapes):
+        kind, r = int(kinds[k]), int(radii[k])
+        cx, cy = int(centres[k, 0]), int(centres[k, 1])
+        col = tuple(int(c) for c in cols[k])
         if kind == 0:
             cv2.circle(img, (cx, cy), r, col, -1, cv2.LINE_AA)
         elif kind == 1:
-            x2, y2 = cx + int(rng.integers(-2 * r, 2 * r)), cy + int(rng.integers(-2 * r, 2 * r))
+            x2, y2 = cx + int(2 * r * offsets[k, 0]), cy + int(2 * r * offsets[k, 1])
             cv2.rectangle(img, (cx, cy), (x2, y2), col, -1)
         elif kind in (2, 3):
-            k = int(rng.integers(3, 7))
-            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
-            rad = r * rng.uniform(0.4, 1.6, k)
+            m = int(verts[k])
+            ang = np.sort(angles[k, :m])
+            rad = r * spread[k, :m]
             pts = np.stack([cx + rad * np.cos(ang), cy + rad * np.sin(ang)], 1).astype(np.int32)
             cv2.fillPoly(img, [pts], col, cv2.LINE_AA)
         elif kind == 4:
-            x2, y2 = cx + int(rng.integers(-4 * r, 4 * r)), cy + int(rng.integers(-4 * r, 4 * r))
-            cv2.line(img, (cx, cy), (x2, y2), col, int(rng.integers(1, 5)), cv2.LINE_AA)
+            x2, y2 = cx + int(4 * r * offsets[k, 0]), cy + int(4 * r * offsets[k, 1])
+            cv2.line(img, (cx, cy), (x2, y2), col, int(thick[k]), cv2.LINE_AA)
         else:
-            text = "".join(chr(int(c)) for c in rng.integers(65, 91, size=int(rng.integers(1, 4))))
+            text = "".join(chr(int(c)) for c in letters[k, : n_letters[k]])
             scale = float(np.clip(r / 20, 0.3, 1.5))
-            thick = 1 if scale < 0.8 else 2
             font = cv2.FONT_HERSHEY_SIMPLEX
-            cv2.putText(img, text, (cx, cy), font, scale, col, thick, cv2.LINE_AA)
+            cv2.putText(img, text, (cx, cy), font, scale, col, 1 if scale < 0.8 else 2, cv2.LINE_AA)
     # a few checkerboard patches
-    for _ in range(int(np.clip(area / 40000, 2, 12))):
+    for _ in range(int(np.clip(area / 30000, 2, 16))):
         sq = int(rng.integers(3, 12))
         nx, ny = int(rng.integers(2, 7)), int(rng.integers(2, 7))
         x0 = int(rng.integers(0, max(1, w - nx * sq)))
@@ -91,13 +104,9 @@ def procedural_texture(rng: np.random.Generator, width: int, height: int) -> np.
         for j in range(ny):
             for i in range(nx):
                 col = ca if (i + j) % 2 == 0 else cb
-                cv2.rectangle(
-                    img,
-                    (x0 + i * sq, y0 + j * sq),
-                    (x0 + (i + 1) * sq - 1, y0 + (j + 1) * sq - 1),
-                    col,
-                    -1,
-                )
+                p0 = (x0 + i * sq, y0 + j * sq)
+                p1 = (x0 + (i + 1) * sq - 1, y0 + (j + 1) * sq - 1)
+                cv2.rectangle(img, p0, p1, col, -1)
     return img
 
 
