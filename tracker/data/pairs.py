@@ -1,0 +1,96 @@
+"""``make_pair_dataset``: the pair kinds and the makers behind them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracker.data.config import PairConfig
+from tracker.data.dataset import NumpySample, PairDataset
+from tracker.data.homography import PairImages, get_level, homography_pair
+from tracker.data.keypoints import select_queries
+from tracker.data.photos import SPLITS, DataError, PhotoCache, split_photos
+
+KINDS = ("homography", "primitives", "rendered")
+
+
+def finish_sample(
+    rng: np.random.Generator, pair: PairImages, config: PairConfig
+) -> NumpySample | None:
+    """Pick the queries of a generated pair and pack the sample (None if too few points)."""
+    picked = select_queries(
+        rng,
+        pair.image1,
+        pair.label,
+        config.num_points,
+        random_fraction=config.random_fraction,
+        include_occluded=config.include_occluded,
+        preferred=pair.preferred,
+    )
+    if picked is None:
+        return None
+    points1, points2, visible = picked
+    sample = {
+        "image1": pair.image1,
+        "image2": pair.image2,
+        "points1": points1,
+        "points2": points2,
+        "visible": visible,
+    }
+    if pair.H is not None:
+        sample["H"] = pair.H.astype(np.float64)
+    return sample
+
+
+class HomographyMaker:
+    """Random photo of the split, random level, random homography, optional occluder."""
+
+    def __init__(self, photos: PhotoCache, config: PairConfig) -> None:
+        self.photos, self.config = photos, config
+        self.levels = [get_level(name) for name in config.levels]
+
+    def __call__(self, rng: np.random.Generator) -> NumpySample | None:
+        cfg = self.config
+        photo = self.photos[int(rng.integers(len(self.photos)))]
+        level = self.levels[int(rng.integers(len(self.levels)))]
+        occluder = None
+        if cfg.include_occluded and rng.random() < cfg.occluder_probability:
+            occluder = self.photos[int(rng.integers(len(self.photos)))]
+        pair = homography_pair(
+            rng,
+            photo,
+            cfg.width,
+            cfg.height,
+            level,
+            photo_scale=cfg.photo_scale,
+            jitter=cfg.jitter,
+            occluder_source=occluder,
+            occluder_area=cfg.occluder_area,
+            margin=cfg.margin,
+        )
+        return finish_sample(rng, pair, cfg)
+
+
+def make_pair_dataset(
+    kind: str, split: str, config: PairConfig | None = None, seed: int = 0
+) -> PairDataset:
+    """A torch IterableDataset of training pairs (see docs/ARCHITECTURE.md, tracker.data).
+
+    kind: "homography" | "primitives" | "rendered"; split: "train" | "val".
+    """
+    config = config if config is not None else PairConfig()
+    config.validate()
+    if kind not in KINDS:
+        raise DataError(f"unknown pair kind {kind!r}; use one of {list(KINDS)}.")
+    if split not in SPLITS:
+        raise DataError(f"unknown split {split!r}; use one of {sorted(SPLITS)}.")
+    if kind == "homography":
+        maker = HomographyMaker(PhotoCache(split_photos(split, config.data_root)), config)
+    elif kind == "primitives":
+        from tracker.data.primitives import PrimitivesMaker
+
+        maker = PrimitivesMaker(config)
+    else:
+        from tracker.data.rendered import RenderedMaker
+
+        maker = RenderedMaker(config, split)
+    return PairDataset(kind, split, config, seed, maker)
