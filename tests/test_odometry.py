@@ -222,6 +222,39 @@ def test_long_turn_then_reinitialised_map_keeps_the_scale():
     assert abs(np.median(step[100:]) / np.median(step[5:28]) - 1.0) < 0.1
 
 
+def test_scene_cut_is_lost_then_reinitialised():
+    poses = _motion("orbit", 70)
+    frames = make_tracks(poses, seed=4)
+    other = make_tracks(_motion("orbit", 70)[::-1], seed=9)
+    rng = np.random.default_rng(0)
+    ts, ids, px, _ = frames[40]  # the tracker follows the old ids into a new scene: garbage
+    px = rng.uniform([0, 0], [640, 480], px.shape).astype(np.float32)
+    frames[40] = (ts, ids, px, CAM.undistort_points(px))
+    for k in range(41, 70):  # then only new tracks in the other scene
+        _, ids2, px2, n2 = other[k]
+        frames[k] = (frames[k][0], ids2 + 10**6, px2, n2)
+    odo, results = run(frames)
+    assert results[40].state == "lost"
+    assert np.allclose(results[40].pose, results[39].pose)  # no jump from the garbage
+    assert results[-1].state == "tracking"
+    assert len(odo.trajectory()) == 70
+
+
+def test_non_finite_points_are_outliers():
+    poses = _motion("orbit", 40)
+    frames = make_tracks(poses, seed=6)
+    for k, (ts, ids, px, nrm) in enumerate(frames):
+        nrm = nrm.copy()
+        nrm[::25] = np.nan  # e.g. beyond the distortion model's valid radius
+        frames[k] = (ts, ids, px, nrm)
+    odo, results = run(frames)
+    for (_, _, _, nrm), r in zip(frames, results, strict=True):
+        assert not r.inliers[~np.isfinite(nrm).all(axis=1)].any()
+    assert results[-1].state == "tracking"
+    assert np.all(np.isfinite(odo.trajectory().poses))
+    assert ate_rmse(odo.trajectory(), gt_traj(poses)) < 0.01 * path_length(gt_traj(poses))
+
+
 def test_bad_input_raises_value_error():
     odo = Odometry(CAM)
     with pytest.raises(ValueError, match="track_ids"):
