@@ -7,6 +7,9 @@ Prints a markdown table: scene build time; render-only frames/s (z-buffered
 rasterisation, ``SyntheticScene.render_buffers``); render + photometric (exposure,
 noise); a full ``render_sequence`` into a temporary folder (PNG colour + 16-bit
 depth written by two threads); and ``render_pair`` at 320x256 (tracker training).
+With ``--gt-check`` it also tracks Shi-Tomasi corners with OpenCV's pyramidal LK
+between consecutive frames and reports the distance to the ground-truth tracks
+(an end-to-end check that images, poses and depth maps agree).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--profiles", default="handheld", help="comma-separated, or 'all'")
     ap.add_argument("--textures", default=None, help="photo folder for one extra row")
+    ap.add_argument("--gt-check", action="store_true", help="KLT vs GT tracks table")
     args = ap.parse_args()
     profiles = list(PROFILES) if args.profiles == "all" else args.profiles.split(",")
     textures = args.textures or (str(PHOTOS) if PHOTOS.is_dir() else None)
@@ -140,6 +144,43 @@ def main() -> None:
             "pairs, not frames: 2 renders + exact tracks ready",
         )
     )
+    if args.gt_check:
+        gt_check(args.width, args.height, textures)
+
+
+def gt_check(width: int, height: int, textures: str | None) -> None:
+    """KLT (21x21, 4 levels) on frame pairs t -> t+1 vs the GT tracks, per profile."""
+    import cv2
+
+    from vo_front.synthetic import SequenceGroundTruth
+
+    print("\n| profile | tracked points | median error px | 90 % px | within 1 px | not visible |")
+    print("|---|---|---|---|---|---|")
+    runs = [(p, None) for p in ("handheld", "fast", "forward", "occlusion", "illumination")]
+    if textures:
+        runs.append(("handheld", textures))
+    for profile, tex in runs:
+        cfg = SyntheticConfig(frames=31, profile=profile, width=width, height=height, textures=tex)
+        with tempfile.TemporaryDirectory() as tmp:
+            root, _ = render_sequence_stats(Path(tmp) / "seq", cfg)
+            gt = SequenceGroundTruth(root)
+            frames = sorted((root / "rgb").glob("*.png"))
+            errs, hidden = [], 0
+            for t in range(0, 30, 3):
+                a = cv2.imread(str(frames[t]), cv2.IMREAD_GRAYSCALE)
+                b = cv2.imread(str(frames[t + 1]), cv2.IMREAD_GRAYSCALE)
+                p = cv2.goodFeaturesToTrack(a, 500, 0.01, 8).reshape(-1, 2)
+                q, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p, None, winSize=(21, 21), maxLevel=3)
+                g, vis = gt.gt_tracks(p, t, 1)
+                ok = (st.ravel() == 1) & vis
+                errs.append(np.linalg.norm(q[ok] - g[ok], axis=1))
+                hidden += int((~vis).sum())
+        e = np.concatenate(errs)
+        name = profile + (" (photos)" if tex else "")
+        print(
+            f"| {name} | {len(e)} | {np.median(e):.3f} | {np.quantile(e, 0.9):.3f} | "
+            f"{(e < 1).mean():.3f} | {hidden} |"
+        )
 
 
 if __name__ == "__main__":

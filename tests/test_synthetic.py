@@ -307,3 +307,18 @@ def test_render_pair_is_deterministic_with_exact_tracks():
     # visible points carry the same depth-consistent geometry as the depth maps
     _, vis_maps = gt_tracks(grid, a.depth1, a.pose1, a.pose2, a.K, a.depth2)
     assert (vis == vis_maps).mean() > 0.95
+
+
+def test_klt_agrees_with_the_gt_tracks(sequence):
+    """End to end: images, poses and depth maps agree (LK flow lands on the GT tracks)."""
+    gt = SequenceGroundTruth(sequence)
+    frames = sorted((sequence / "rgb").glob("*.png"))
+    a = cv2.imread(str(frames[2]), cv2.IMREAD_GRAYSCALE)
+    b = cv2.imread(str(frames[3]), cv2.IMREAD_GRAYSCALE)
+    p = cv2.goodFeaturesToTrack(a, 200, 0.01, 5).reshape(-1, 2)
+    q, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p, None, winSize=(15, 15), maxLevel=2)
+    g, vis = gt.gt_tracks(p, t=2, k=1)
+    ok = (st.ravel() == 1) & vis
+    assert ok.sum() > 50
+    err = np.linalg.norm(q[ok] - g[ok], axis=1)
+    assert np.median(err) < 0.3

@@ -5,6 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 from statistics import NormalDist
 
+import cv2
 import numpy as np
 
 __all__ = ["ExposureCurve", "apply_photometric", "average_frames", "gaussian_noise"]
@@ -72,15 +73,26 @@ def gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: floa
     return np.take(_normal_table() * np.float32(sigma), idx)
 
 
+@lru_cache(maxsize=8)
+def _noise_luts(sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """byte -> positive / negative part of round(sigma * N(0, 1) quantile), uint8 LUTs."""
+    q = np.rint(_normal_table().astype(np.float64) * sigma)
+    q = np.clip(q, -255, 255)
+    return np.maximum(q, 0).astype(np.uint8), np.maximum(-q, 0).astype(np.uint8)
+
+
 def apply_photometric(
     image: np.ndarray, gain: float, noise_sigma: float, rng: np.random.Generator | None
 ) -> np.ndarray:
-    """``clip(image * gain + N(0, noise_sigma))`` rounded to uint8 (image uint8 or float32)."""
-    f = image.astype(np.float32, copy=True) if image.dtype != np.float32 else image.copy()
-    if gain != 1.0:
-        f *= np.float32(gain)
+    """``clip(round(image * gain) + noise)`` as uint8 (``image`` uint8 or float32).
+
+    The noise is N(0, ``noise_sigma``) rounded to whole grey levels (random bytes
+    through a quantile table, see ``gaussian_noise``), added with saturation.
+    """
+    out = cv2.convertScaleAbs(image, alpha=float(gain))  # round + saturate to uint8
     if noise_sigma > 0 and rng is not None:
-        f += gaussian_noise(rng, f.shape, noise_sigma)
-    f += np.float32(0.5)
-    np.clip(f, 0, 255, out=f)
-    return f.astype(np.uint8)
+        pos, neg = _noise_luts(float(noise_sigma))
+        idx = np.frombuffer(rng.bytes(out.size), np.uint8).reshape(out.shape)
+        # one of the two parts is 0 per pixel, so two saturating steps = one clip
+        out = cv2.subtract(cv2.add(out, cv2.LUT(idx, pos)), cv2.LUT(idx, neg))
+    return out
