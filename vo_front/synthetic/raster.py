@@ -208,7 +208,7 @@ def render_planes(
         mask &= xs[None, :] <= xr.astype(np.float32)[:, None]
         np.copyto(zv, q2, where=mask)
         np.copyto(image[by0 : by0 + bh, bx0 : bx0 + bw], warped, where=mask[:, :, None])
-        pid[by0 : by0 + bh, bx0 : bx0 + bw][mask] = i
+        np.copyto(pid[by0 : by0 + bh, bx0 : bx0 + bw], np.int16(i), where=mask)
     return RenderBuffers(image, zbuf, pid)
 
 
