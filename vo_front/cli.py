@@ -35,8 +35,9 @@ OUTPUT_FILES = (
     "metrics.json",
     "recording.rrd",
 )
-SYNTHETIC_FRAMES = 200
-SYNTHETIC_SIZE = (480, 360)  # width, height of the built-in sequence
+SYNTHETIC_FRAMES = 150
+SYNTHETIC_SIZE = (320, 240)  # width, height of the built-in sequence (keeps the main job short)
+SYNTHETIC_PROFILE = "handheld"
 
 
 class OutputDirError(VoFrontError, ValueError):
@@ -80,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help=f"frames of the built-in synthetic sequence (default {SYNTHETIC_FRAMES})",
     )
+    p.add_argument(
+        "--synthetic-profile",
+        default=SYNTHETIC_PROFILE,
+        metavar="NAME",
+        help=f"motion profile of the built-in synthetic sequence (default {SYNTHETIC_PROFILE}; "
+        "see python -m vo_front.synthetic --help)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     return p
 
@@ -100,14 +108,14 @@ def _check_out(out: Path, overwrite: bool) -> None:
         (out / name).unlink(missing_ok=True)
 
 
-def _render_builtin(out: Path, frames: int, quiet: bool) -> Path:
+def _render_builtin(out: Path, frames: int, profile: str, quiet: bool) -> Path:
     from vo_front.synthetic import SyntheticConfig, render_sequence
 
     seq_dir = out / "sequence"
     if seq_dir.exists():
         shutil.rmtree(seq_dir)
     w, h = SYNTHETIC_SIZE
-    cfg = SyntheticConfig(frames=frames, profile="handheld", width=w, height=h, seed=0)
+    cfg = SyntheticConfig(frames=frames, profile=profile, width=w, height=h, seed=0)
     if not quiet:
         print(
             f"vo-front: rendering the built-in synthetic sequence ({frames} frames, "
@@ -144,7 +152,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.sequence is None:
         out = args.out or Path("out") / "synthetic"
         _check_out(out, args.overwrite)
-        seq_path = _render_builtin(out, args.synthetic_frames, args.quiet)
+        seq_path = _render_builtin(out, args.synthetic_frames, args.synthetic_profile, args.quiet)
         seq = open_sequence(seq_path)
     else:
         if not args.sequence.exists():
@@ -162,7 +170,11 @@ def run(args: argparse.Namespace) -> dict:
     name = Path(seq_path).resolve().name
     metrics = MetricsWriter(
         out / "metrics.json",
-        extra={"sequence": str(seq_path), "tracker": args.tracker, "sequence_frames": len(seq)},
+        extra={
+            "sequence": str(Path(seq_path).resolve()),
+            "tracker": args.tracker,
+            "sequence_frames": len(seq),
+        },
     )
     observers: list = [TrajectoryWriter(out / "trajectory.txt"), TracksWriter(out / "tracks.csv")]
     if not args.no_rerun:

@@ -60,7 +60,7 @@ class RerunConfig:
 
     jpeg_quality: int = 80
     log_image: bool = True
-    tail_length: int = 12  # positions per track tail
+    tail_length: int = 8  # positions per track tail
     point_radius: float = 2.0
     max_trajectory_points: int = 5000  # the trajectory strip is subsampled beyond this
     flush_every: int = 10  # frames

@@ -1,0 +1,155 @@
+"""VO benchmark: the learned tracker vs KLT through the same front-end, on real and rendered data.
+
+    python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300]
+                            [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
+                            [--cache DIR] [--out DIR] [--json OUT.json]
+
+Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
+note when absent) and rendered sequences of ``--frames`` frames per profile, rendered
+once into ``--cache`` (default ``out/bench_cache``) and reused by later runs.
+Each (sequence, tracker) run goes through `vo_front.cli.run` (the same code path as
+``vo-front``), leaving its trajectory, tracks and metrics in ``--out/<seq>__<tracker>/``.
+Prints a markdown table; ``--json`` writes every run's metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data" / "sequences"
+REAL = ("tum_fr2_desk_20", "kitti00_0100_0119")
+PROFILES = ("handheld", "fast", "illumination", "occlusion")
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        msg = f"--size {text!r}: use WIDTHxHEIGHT, e.g. 480x360"
+        raise argparse.ArgumentTypeError(msg) from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"--size {text!r}: at least 16x16")
+    return w, h
+
+
+def render_cached(cache: Path, profile: str, frames: int, size: tuple[int, int], seed: int) -> Path:
+    """Render (or reuse) one synthetic sequence; returns its folder."""
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    w, h = size
+    path = cache / f"{profile}_{frames}f_{w}x{h}_s{seed}"
+    if (path / "rgb.txt").exists() and (path / "groundtruth.txt").exists():
+        return path
+    t0 = time.perf_counter()
+    cfg = SyntheticConfig(frames=frames, profile=profile, width=w, height=h, seed=seed)
+    render_sequence(path, cfg)
+    print(f"rendered {path.name} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return path
+
+
+def run_one(seq: Path, tracker: str, out: Path, max_frames: int | None) -> dict:
+    """One front-end run through the CLI's code path; returns its metrics."""
+    from vo_front import cli
+
+    args = cli.build_parser().parse_args(
+        [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
+        + ([] if max_frames is None else ["--max-frames", str(max_frames)])
+    )
+    m = cli.run(args)
+    lost = int(m.get("states", {}).get("lost", 0))
+    return {**m, "sequence": seq.name, "path": str(seq), "tracker": tracker, "lost_frames": lost}
+
+
+def _fmt(v, spec: str) -> str:
+    return "—" if v is None else format(v, spec)
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        "| sequence | tracker | frames | poses | lost | ATE RMSE | ATE % path | RPE trans | "
+        "RPE rot (deg) | tracks/frame | tracked/frame | track length | frames/s |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['sequence']} | {r['tracker']} | error: {r['error']} |" + " |" * 10)
+            continue
+        lines.append(
+            f"| {r['sequence']} | {r['tracker']} | {r['frames']} | {r['poses']} | "
+            f"{r['lost_frames']} | {_fmt(r.get('ate_rmse'), '.4f')} | "
+            f"{_fmt(r.get('ate_percent_of_path'), '.2f')} | {_fmt(r.get('rpe_trans'), '.4f')} | "
+            f"{_fmt(r.get('rpe_rot_deg'), '.3f')} | {r['mean_tracks']:.0f} | "
+            f"{r['mean_tracked']:.0f} | {r['mean_track_length']:.1f} | {r['fps']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
+    p.add_argument("--trackers", default="transformer,klt", help="comma-separated tracker names")
+    p.add_argument("--frames", type=int, default=300, help="frames per rendered sequence")
+    p.add_argument("--size", type=_size, default=(480, 360), help="rendered size WxH")
+    p.add_argument("--profiles", default=",".join(PROFILES), help="rendered profiles")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-frames", type=int, default=None, help="cap frames per run")
+    p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
+    p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
+    p.add_argument("--json", type=Path, default=None, help="write all metrics here")
+    p.add_argument("--no-real", action="store_true", help="skip ../shared/data sequences")
+    p.add_argument("--no-rendered", action="store_true", help="skip rendered sequences")
+    args = p.parse_args(argv)
+
+    from tracker.errors import TrackerError
+    from vo_front.errors import VoFrontError
+
+    trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
+    seqs: list[Path] = list(args.sequences)
+    if not seqs:
+        if not args.no_real:
+            for name in REAL:
+                if (SHARED / name).is_dir():
+                    seqs.append(SHARED / name)
+                else:
+                    print(f"note: {SHARED / name} absent; skipped", file=sys.stderr)
+        if not args.no_rendered:
+            for prof in [s.strip() for s in args.profiles.split(",") if s.strip()]:
+                seqs.append(render_cached(args.cache, prof, args.frames, args.size, args.seed))
+
+    rows: list[dict] = []
+    for seq in seqs:
+        for tr in trackers:
+            t0 = time.perf_counter()
+            try:
+                row = run_one(seq, tr, args.out / f"{seq.name}__{tr}", args.max_frames)
+            except (VoFrontError, TrackerError) as exc:
+                row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
+            rows.append(row)
+            print(
+                f"{seq.name} / {tr}: {time.perf_counter() - t0:.0f} s, "
+                f"ATE {_fmt(row.get('ate_rmse'), '.4f')}",
+                file=sys.stderr,
+            )
+    md = table(rows)
+    print(md)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "machine": platform.processor() or platform.machine(),
+            "python": platform.python_version(),
+            "rendered_size": list(args.size),
+            "rendered_frames": args.frames,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
+        args.json.write_text(json.dumps({"meta": meta, "runs": rows, "table": md}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
