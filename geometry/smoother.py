@@ -35,6 +35,10 @@ class SmootherConfig:
     odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
     odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
     iterations: int = 4
+    # weak prior on each new landmark, sigma = this x its distance to the first camera seeing it:
+    # keeps a landmark that drifts behind a camera (its projection factors then give no
+    # information) from making the marginalisation indeterminate
+    landmark_prior_scale: float = 1.0
     # True: a landmark is marginalised with the oldest keyframe that observes it, so marginal
     # factors connect poses only (cheap). False: it lives while observed, which fills the
     # marginal of every dropped keyframe densely with landmarks (measured 100 -> 600 ms per
@@ -191,6 +195,12 @@ class KeyframeSmoother:
         self._lm_sym[lid] = self._lm_count
         self._lm_count += 1
         self._values.insert(self._lkey(lid), gtsam.Point3(point))
+        if self.config.landmark_prior_scale > 0:
+            first = self.pose(obs[0][0])
+            dist = float(np.linalg.norm(point - first[:3, 3])) if first is not None else 1.0
+            sigma = max(self.config.landmark_prior_scale * dist, 1e-3)
+            noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
+            self._graph.add(gtsam.PriorFactorPoint3(self._lkey(lid), gtsam.Point3(point), noise))
         self._lm_pending.add(lid)
         self._lm_ever.add(lid)
         pick = min if self.config.marginalize_landmarks_early else max

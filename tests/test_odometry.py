@@ -255,6 +255,28 @@ def test_non_finite_points_are_outliers():
     assert ate_rmse(odo.trajectory(), gt_traj(poses)) < 0.01 * path_length(gt_traj(poses))
 
 
+def test_smoother_failure_is_reported_and_recovered(monkeypatch):
+    from geometry.smoother import KeyframeSmoother
+
+    real_update, calls = KeyframeSmoother.update, {"n": 0}
+
+    def flaky(self):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise RuntimeError("\nIndeterminate linear system detected (simulated)")
+        real_update(self)
+
+    monkeypatch.setattr(KeyframeSmoother, "update", flaky)
+    poses = _motion("orbit", 60)
+    odo, results = run(make_tracks(poses))
+    msgs = [r.message for r in results]
+    assert any("smoother failed (Indeterminate linear system" in m for m in msgs)
+    assert any("smoother restarted" in m for m in msgs)
+    assert calls["n"] > 6  # it kept smoothing afterwards
+    gt = gt_traj(poses)
+    assert ate_rmse(odo.trajectory(), gt) < 0.01 * path_length(gt)
+
+
 def test_bad_input_raises_value_error():
     odo = Odometry(CAM)
     with pytest.raises(ValueError, match="track_ids"):

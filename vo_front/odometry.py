@@ -239,20 +239,19 @@ class Odometry:
             self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
             note = self._reinit_note or "first keyframe; waiting for parallax"
             return self._result(pose, inliers, True, "initializing", note, timings)
-        kf = self._keyframes[self._init_kf]
-        ia, ib = _match(kf.ids, ids)
-        keep = inliers[ib]
-        ia, ib = ia[keep], ib[keep]
-        if len(ib) < cfg.min_tracks:
-            return self._restart_init(index, timestamp, ids, nrm, inliers, timings, len(ib))
-        n1, n2 = kf.normalized[ia], nrm[ib]
+        ref = self._init_reference(ids, inliers)
+        if ref is None:
+            return self._restart_init(index, timestamp, ids, nrm, inliers, timings)
+        ref_index, ref_ids, ref_nrm, ia, ib = ref
+        ref_pose = self._frames[ref_index].pose
+        n1, n2 = ref_nrm[ia], nrm[ib]
         rot = epipolar.fit_rotation(n1, n2)
         flow = np.median(np.linalg.norm(n1 - n2, axis=1)) * self.focal
         residual = np.median(rot.residual) * self.focal
-        # pose while waiting: rotation only about the keyframe (never invented translation)
-        pose = kf.pose.copy()
+        # pose while waiting: rotation only about the reference (never invented translation)
+        pose = ref_pose.copy()
         if flow >= cfg.stationary_flow_px:
-            pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
+            pose[:3, :3] = ref_pose[:3, :3] @ rot.R.T
         f = self._add_frame(timestamp, pose, None)
         self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
         self._pending = self._pending[-cfg.init_max_frames :]
@@ -278,12 +277,11 @@ class Odometry:
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
             return self._result(pose, inliers, False, "initializing", rel.message, timings)
-        scale, scale_note = self._init_scale(timestamp, kf)
-        T21 = rel.T
+        scale, scale_note = self._init_scale(timestamp, self._frames[ref_index].timestamp)
+        T21 = rel.T  # current_T_reference
         T21[:3, 3] *= scale
-        P1 = np.eye(4)[:3]
         tri = epipolar.triangulate(
-            P1,
+            np.eye(4)[:3],
             T21[:3],
             n1,
             n2,
@@ -294,55 +292,106 @@ class Odometry:
         if good.sum() < cfg.init_min_landmarks:
             msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
             return self._result(pose, inliers, False, "initializing", msg, timings)
-        # accept: current frame becomes keyframe 2 of the new map
-        pose = kf.pose @ _inv(T21)
-        f.pose = pose
-        outl = np.ones(len(ids), bool)
-        outl[ib[~rel.inliers]] = False
-        inliers &= outl
-        pts_w = tri.points[good] @ kf.pose[:3, :3].T + kf.pose[:3, 3]
-        for tid, X in zip(kf.ids[ia[good]], pts_w, strict=True):
+        # accept: the reference and the current frame are the first two keyframes of the map
+        inliers[ib[~rel.inliers]] = False
+        pose = ref_pose @ _inv(T21)
+        pts_w = tri.points[good] @ ref_pose[:3, :3].T + ref_pose[:3, 3]
+        for tid, X in zip(ref_ids[ia[good]], pts_w, strict=True):
             self._landmarks[int(tid)] = X
+        anchor = self._anchor_to_first_keyframe(ref_index, pose)
+        if anchor is not None:  # keep the first frame of the window where it was
+            pose = anchor @ pose
+            ref_pose = anchor @ ref_pose
+            self._landmarks = {
+                t: anchor[:3, :3] @ X + anchor[:3, 3] for t, X in self._landmarks.items()
+            }
+        f.pose = pose
+        if ref_index == self._keyframes[self._init_kf].frame:
+            first = self._init_kf
+            self._keyframes[first].pose = ref_pose.copy()
+        else:
+            self._frames[ref_index].pose = ref_pose.copy()
+            first = self._new_keyframe(ref_index, ref_pose, ref_ids, ref_nrm)
         key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-        self._start_smoother(self._init_kf, key)
-        self._resolve_pending(index)
+        smsg = self._start_smoother(first, key)
+        self._resolve_pending(first, (ref_index, index))
         self._pending = []
         self._initialized = True
         msg = (
-            f"initialised: {int(good.sum())} landmarks, parallax {parallax_deg:.2f} deg{scale_note}"
+            f"initialised: {int(good.sum())} landmarks, parallax {parallax_deg:.2f} deg"
+            f"{scale_note}{smsg}"
         )
         self._reinit_note = ""
         return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
 
-    def _restart_init(self, index, timestamp, ids, nrm, inliers, timings, n) -> OdometryResult:
+    def _init_reference(self, ids, inliers):
+        """Oldest frame of the initialisation window sharing enough tracks with this frame.
+
+        Candidates are the first keyframe and the frames seen since; returns ``(frame index,
+        ids, normalized, ia, ib)`` with matches ``ids_ref[ia] == ids[ib]``, or None when even
+        the newest candidate shares fewer than ``min_tracks``.
+        """
+        cfg = self.config
+        kf0 = self._keyframes[self._init_kf]
+        cands = [(kf0.frame, kf0.ids, kf0.normalized)] + self._pending
+        need = max(cfg.min_tracks, int(1.5 * cfg.init_min_landmarks))
+        good_ids = ids[inliers]
+        best = None
+        for index, rids, rnrm in cands:
+            ia, jb = _match(rids, good_ids)
+            ib = np.flatnonzero(inliers)[jb]
+            if len(ib) >= need:
+                return index, rids, rnrm, ia, ib
+            if len(ib) >= cfg.min_tracks and (best is None or len(ib) > len(best[4])):
+                best = (index, rids, rnrm, ia, ib)
+        return best
+
+    def _anchor_to_first_keyframe(self, ref_index: int, pose: np.ndarray) -> np.ndarray | None:
+        """Rigid correction putting the window's first frame back at its pose (e.g. the
+        identity, or the last pose before a loss) when the map was built from a later frame."""
+        kf0 = self._keyframes[self._init_kf]
+        if ref_index == kf0.frame:
+            return None
+        ok, pnp_pose, _ = self._pnp(kf0.ids, kf0.normalized, kf0.pose)
+        if not ok:
+            return None
+        return kf0.pose @ _inv(pnp_pose)
+
+    def _restart_init(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         pose = self._last_pose.copy()
         self._add_frame(timestamp, pose, None)
         self._pending = []
         self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-        msg = f"initializing: only {n} tracks left since the first keyframe; new first keyframe"
+        msg = "initializing: too few tracks left in the initialisation window; new first keyframe"
         return self._result(pose, inliers, True, "initializing", msg, timings)
 
-    def _init_scale(self, timestamp: float, kf: _Keyframe) -> tuple[float, str]:
+    def _init_scale(self, timestamp: float, ref_timestamp: float) -> tuple[float, str]:
         """Length of the initial baseline: 1 for the first map; after a loss, the old speed."""
         if not self._reinit_note:
             return 1.0, ""
-        dt = timestamp - self._frames[kf.frame].timestamp
+        dt = timestamp - ref_timestamp
         scale = self._scale_hint * dt if self._scale_hint is not None else np.nan
         if not np.isfinite(scale) or scale <= 0:
             return 1.0, "; new map scale NOT aligned to the previous one (no speed estimate)"
         return float(scale), "; scale aligned to the previous map by its last speed"
 
-    def _resolve_pending(self, kf_frame: int) -> None:
+    def _resolve_pending(self, first: int, skip: tuple[int, ...]) -> None:
         """Give the frames seen while initialising a PnP pose against the new landmarks."""
-        for index, ids, nrm in self._pending:
-            if index == kf_frame:
+        kf0 = self._keyframes[self._init_kf]
+        todo = [(kf0.frame, kf0.ids, kf0.normalized)] + self._pending
+        for index, ids, nrm in todo:
+            if index in skip:
                 continue
             ok, pose, _ = self._pnp(ids, nrm, self._frames[index].pose)
+            if not ok:
+                continue
             f = self._frames[index]
-            if ok:
-                f.pose = pose
-                f.ref = self._init_kf
-                f.rel = _inv(self._keyframes[self._init_kf].pose) @ pose
+            f.pose = pose
+            if f.keyframe is not None:  # the window's first keyframe (outside the smoother)
+                self._keyframes[f.keyframe].pose = pose
+            else:
+                f.ref = first
+                f.rel = _inv(self._keyframes[first].pose) @ pose
 
     # ------------------------------------------------------------------ tracking
     def _pnp(self, ids, nrm, guess) -> tuple[bool, np.ndarray, np.ndarray]:
@@ -506,10 +555,10 @@ class Odometry:
         return new
 
     # ------------------------------------------------------------------ smoothing
-    def _start_smoother(self, first: int, second: int) -> None:
+    def _start_smoother(self, first: int, second: int) -> str:
         if not self.config.use_smoother:
             self._smoother = None
-            return
+            return ""
         self._smoother = KeyframeSmoother(self.focal, self.config.smoother)
         a, b = self._keyframes[first], self._keyframes[second]
         self._smoother.add_keyframe(first, a.pose, prior=True)
@@ -521,12 +570,16 @@ class Odometry:
                 self._smoother.add_landmark(
                     tid, self._landmarks[tid], [(first, a.normalized[i]), (second, b.normalized[j])]
                 )
-        self._run_smoother()
+        return self._run_smoother()
 
     def _smooth(self, key: int, new: list[int]) -> str:
         sm = self._smoother
         if sm is None:
-            return ""
+            if not self.config.use_smoother or key - 1 not in self._keyframes:
+                return ""
+            # (re)start anchored on the previous keyframe after a failed update
+            msg = self._start_smoother(key - 1, key)
+            return msg or "; smoother restarted from the last two keyframes"
         kf = self._keyframes[key]
         prev = key - 1
         sm.add_keyframe(key, kf.pose, odometry_from=prev if sm.has_keyframe(prev) else None)
@@ -552,7 +605,10 @@ class Odometry:
             sm.update()
         except RuntimeError as exc:
             self._smoother = None
-            return f"; smoother failed ({str(exc).splitlines()[0][:80]}), continuing without it"
+            first = next(
+                (ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__
+            )
+            return f"; smoother failed ({first[:80]}); restarting it at the next keyframe"
         for k, pose in sm.keyframe_poses().items():
             if k in self._keyframes:
                 self._keyframes[k].pose = pose
