@@ -189,3 +189,58 @@ def test_bad_input_errors(tmp_path: Path) -> None:
     ds = make_pair_dataset("homography", "val", PairConfig(data_root=str(tmp_path)))
     with pytest.raises(DataError, match="broken.png"):
         ds.sample_numpy(0)
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+def primitives_config(**kw) -> PairConfig:
+    return PairConfig(height=192, width=256, num_points=128, **kw)
+
+
+def test_primitives_motion_of_cube_and_background() -> None:
+    ds = make_pair_dataset("primitives", "train", primitives_config(), seed=0)
+    cube, background, hidden = [], [], []
+    for i in range(12):
+        s = ds.sample_numpy(i)
+        d = np.linalg.norm(s["points2"] - s["points1"], axis=1)
+        on_cube = s["layer"] >= 0
+        cube.append(np.median(d[s["visible"] & on_cube]))
+        background.append(np.median(d[s["visible"] & ~on_cube]))
+        hidden.append(1.0 - s["visible"].mean())
+        assert 0.1 < on_cube.mean() < 0.9
+    assert 35.0 < np.median(cube) < 70.0
+    assert 11.0 < np.median(background) < 22.0
+    assert 0.05 < np.mean(hidden) < 0.4
+
+
+def test_primitives_geometry_and_occlusion() -> None:
+    from tracker.data.homography import Photometric
+
+    cfg = primitives_config(jitter=Photometric())
+    cfg.primitives.noise_std = 0.0
+    ds = make_pair_dataset("primitives", "train", cfg, seed=1)
+    covered = 0
+    for i in range(6):
+        s = ds.sample_numpy(i)
+        v = s["visible"]
+        p1, p2 = s["points1"][v], s["points2"][v]
+        i1, i2 = s["image1"].astype(np.float32), s["image2"].astype(np.float32)
+        a = cv2.remap(i1, p1[:, :1], p1[:, 1:], cv2.INTER_LINEAR)
+        b = cv2.remap(i2, p2[:, :1], p2[:, 1:], cv2.INTER_LINEAR)
+        assert np.median(np.abs(a - b)) < 8.0
+        q2 = p2 + np.float32([2.0, 0.0])  # 2 px off: clearly worse
+        c = cv2.remap(i2, q2[:, :1], q2[:, 1:], cv2.INTER_LINEAR)
+        assert np.median(np.abs(a - c)) > 2 * np.median(np.abs(a - b))
+        # background points hidden although inside image 2: covered by the cube
+        inside = (
+            (s["points2"] >= 0).all(1) & (s["points2"][:, 0] < 255) & (s["points2"][:, 1] < 191)
+        )
+        covered += int((~v & inside & (s["layer"] < 0)).sum())
+    assert covered > 0
+
+
+def test_primitives_without_occluded_points() -> None:
+    ds = make_pair_dataset("primitives", "train", primitives_config(include_occluded=False), seed=2)
+    for i in range(4):
+        assert ds.sample_numpy(i)["visible"].all()

@@ -260,6 +260,7 @@ class PairImages:
     label: Labeler
     H: np.ndarray | None = None  # image 1 -> image 2 where one homography explains the pair
     preferred: np.ndarray | None = None  # (M, 2) points to query first (primitive corners)
+    layer: Callable[[np.ndarray], np.ndarray] | None = None  # points1 -> layer id (primitives)
 
 
 def homography_pair(

@@ -38,6 +38,8 @@ def finish_sample(
     }
     if pair.H is not None:
         sample["H"] = pair.H.astype(np.float64)
+    if pair.layer is not None:
+        sample["layer"] = pair.layer(points1).astype(np.int8)
     return sample
 
 
