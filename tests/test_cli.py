@@ -112,6 +112,20 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists()  # nothing written for a bad sequence
 
 
+def test_unreadable_frame_is_skipped(sequence, tmp_path, capsys):
+    seq = tmp_path / "seq"
+    shutil.copytree(sequence, seq)
+    victim = sorted((seq / "rgb").iterdir())[5]
+    victim.write_bytes(victim.read_bytes()[:100])  # truncated PNG
+    out = tmp_path / "run"
+    argv = [str(seq), "--tracker", "klt", "--out", str(out), "--no-rerun", "--max-frames", "10"]
+    assert cli.main(argv) == 0
+    err = capsys.readouterr().err
+    assert "frame 5" in err and "skipped" in err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["frames"] == 10 and m["skipped_frames"] == 1 and m["poses"] == 9
+
+
 def test_builtin_synthetic_sequence(tmp_path, monkeypatch):
     monkeypatch.setattr(cli, "SYNTHETIC_SIZE", (160, 120))
     out = tmp_path / "syn"

@@ -200,6 +200,8 @@ def run(args: argparse.Namespace) -> dict:
                 gt = frame.gt_pose
             for obs in observers:
                 obs.on_frame(result, gt)
+            if result.skipped and not args.quiet:
+                _warn(bar, f"vo-front: warning: {result.message}")
             done += 1
             if bar is not None:
                 bar.update(1)
@@ -228,6 +230,13 @@ def run(args: argparse.Namespace) -> dict:
     summary = metrics.summary(partial=False)
     summary["out"] = str(out)
     return summary
+
+
+def _warn(bar, text: str) -> None:
+    if bar is not None:
+        bar.write(text, file=sys.stderr)
+    else:
+        print(text, file=sys.stderr)
 
 
 def _guess_timestamp(seq, i: int) -> float:
