@@ -206,3 +206,23 @@ def test_learned_tracker_runs_through_the_same_path(forward_sequence):
         assert r.pose is not None and r.timings_ms["prepare"] > 0
     persisted = np.isin(results[0].tracks.ids, results[-1].tracks.ids)
     assert persisted.any()
+
+
+def test_sudden_cut_loses_tracks_then_recovers(forward_sequence, tmp_path):
+    from vo_front.sequences import open_sequence
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    a = open_sequence(forward_sequence)
+    other = SyntheticConfig(frames=24, width=320, height=240, profile="forward", seed=5)
+    b = open_sequence(render_sequence(tmp_path / "other", other))
+    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=300))
+    fe = Frontend(a.camera, cfg)
+    for i in range(30):
+        before = fe.process(a[i].image, i / 30)
+    assert before.state in ("tracking", "rotation")
+    cut = fe.process(b[0].image, 1.0)
+    assert len(cut.ended) > 0.8 * len(before.tracks)  # the old tracks end at the cut
+    assert cut.state in ("lost", "initializing") and cut.message
+    after = [fe.process(b[i].image, 1.0 + i / 30) for i in range(1, 24)]
+    assert all(r.pose is not None and np.isfinite(r.pose).all() for r in after)
+    assert after[-1].state in ("tracking", "rotation")  # re-initialised on the new scene
