@@ -152,10 +152,8 @@ class CameraPath:
         if self._warp is None:
             return t
         grid, tau = self._warp
-        if t.max(initial=0.0) > grid[-1]:
-            extra = _time_warp(np.random.default_rng(0), float(t.max()))  # beyond the plan
-            grid, tau = extra
-        return np.interp(t, grid, tau)
+        # beyond the planned duration the camera simply keeps moving (tau' = 1)
+        return np.where(t <= grid[-1], np.interp(t, grid, tau), tau[-1] + (t - grid[-1]))
 
     def poses(self, times: np.ndarray) -> np.ndarray:
         """(N, 4, 4) world_T_camera at ``times`` (seconds from the start)."""
