@@ -240,12 +240,14 @@ class KeyframeSmoother:
         keys = set(self._estimate.keys())
         self._kf_live = {k for k in self._kf_live | set(self._kf_pending) if _X(k) in keys}
         self._lm_live = {i for i in self._lm_live | self._lm_pending if self._lkey(i) in keys}
-        for i in self._lm_ever - self._lm_live:
-            self._lm_sym.pop(i, None)
-        if len(self._lm_last_obs) > 4 * (len(self._lm_live) + 1000):  # bound memory
-            oldest = min(self._kf_live) if self._kf_live else 0
-            self._lm_last_obs = {
-                i: k for i, k in self._lm_last_obs.items() if k >= oldest or i in self._lm_live
-            }
+        for i in [i for i in self._lm_sym if i not in self._lm_live]:
+            del self._lm_sym[i]
+        # bound memory: a landmark whose newest observation is older than the window would take
+        # every window observation anyway when re-added, so its bookkeeping can go
+        oldest = min(self._kf_live) if self._kf_live else 0
+        stale = [i for i, k in self._lm_last_obs.items() if k < oldest and i not in self._lm_live]
+        for i in stale:
+            del self._lm_last_obs[i]
+            self._lm_ever.discard(i)
         self._kf_pending.clear()
         self._lm_pending.clear()
