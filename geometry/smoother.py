@@ -116,6 +116,14 @@ class KeyframeSmoother:
             return self._estimate.atPose3(_X(key)).matrix()
         return self._kf_pending.get(key)
 
+    def stats(self) -> dict[str, int]:
+        """Sizes of the window and of the bookkeeping (all bounded by the lag)."""
+        return {
+            "keyframes": len(self._kf_live),
+            "landmarks": len(self._lm_live),
+            "bookkeeping": len(self._lm_last_obs) + len(self._lm_ever) + len(self._lm_sym),
+        }
+
     def keyframe_poses(self) -> dict[int, np.ndarray]:
         """Smoothed ``world_T_camera`` of every keyframe in the window."""
         return {k: self._estimate.atPose3(_X(k)).matrix() for k in self._kf_live}

@@ -105,6 +105,34 @@ def test_marginalised_landmark_can_come_back_with_new_observations():
     assert np.median(rel) < 0.05  # two views, 0.3 baseline at 5-12 depth
 
 
+def test_memory_stays_bounded_over_many_keyframes():
+    rng = np.random.default_rng(3)
+    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=4))
+    poses = []
+    for k in range(40):
+        T = np.eye(4)
+        T[:3, 3] = [0.3 * k, 0.0, 0.0]
+        poses.append(T)
+    sm.add_keyframe(0, poses[0], prior=True)
+    sizes = []
+    for k in range(1, 40):
+        if k == 1:
+            sm.add_keyframe(k, poses[k], scale_from=0)
+        else:
+            sm.add_keyframe(k, poses[k], odometry_from=k - 1)
+        # 30 new landmarks per keyframe, each seen by this keyframe and the previous one
+        pts = rng.uniform([-4, -3, 5], [4, 3, 12], (30, 3)) + [0.3 * k, 0, 0]
+        for j, X in enumerate(pts):
+            lid = 1000 * k + j
+            obs = [(i, observe(rng, X[None], poses[i])[0]) for i in (k - 1, k)]
+            assert sm.add_landmark(lid, X, obs)
+        sm.update()
+        sizes.append(sm.stats())
+    assert all(s["keyframes"] <= 4 for s in sizes)
+    assert max(s["landmarks"] for s in sizes) <= 4 * 30
+    assert sizes[-1]["bookkeeping"] <= 3 * 5 * 30
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="focal"):
         KeyframeSmoother(0.0)
