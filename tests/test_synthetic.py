@@ -77,6 +77,16 @@ def test_closed_room_every_pixel_has_depth(scene):
         assert image.std() > 20  # textured, not flat
 
 
+def test_z_buffer_agrees_with_exact_ray_casting(scene):
+    """Per-pixel depth test, not painter's order: every pixel shows the nearest quad."""
+    uv = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).reshape(-1, 2).astype(float)
+    for pose in CameraPath("occlusion", 2, 0.4, 15).poses(np.arange(0, 8, 2.0)):
+        buf = scene.render_buffers(pose)
+        depth, plane = raycast(scene.planes, scene.K, pose, uv)
+        assert np.mean(plane == buf.plane_id.reshape(-1)) > 0.999
+        assert np.allclose(buf.depth.reshape(-1), depth, rtol=1e-5)
+
+
 def test_points_on_box_faces_reproject_onto_their_gt_tracks(scene, sequence):
     """3-D points sampled on the surfaces, projected with the GT poses, land on the GT
     tracks (in memory and from the files on disk) to < 0.05 px."""
