@@ -290,9 +290,15 @@ def test_bad_input_raises_value_error():
     assert r.inliers.shape == (0,)
 
 
-def test_config_defaults_are_a_dataclass():
+def test_config_defaults_and_validation():
     cfg = OdometryConfig()
     assert cfg.ransac_threshold_px > 0 and cfg.smoother.lag_keyframes >= 2
+    with pytest.raises(ValueError, match="ransac_threshold_px"):
+        OdometryConfig(ransac_threshold_px=0)
+    with pytest.raises(ValueError, match="min_pnp_points"):
+        OdometryConfig(min_pnp_points=3)
+    with pytest.raises(ValueError, match="camera must be"):
+        Odometry(object())
 
 
 def _klt_run(path, target=512):

@@ -1,10 +1,25 @@
 """Monocular odometry on persistent tracks: initialisation, PnP tracking, keyframes, smoothing.
 
 ``Odometry.update`` takes one frame's tracks (persistent ids, pixels, undistorted normalised
-coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. The map scale is
-set once by the first baseline (unit length) and carried by the landmarks: every later pose
-comes from PnP against triangulated points, and the keyframes are refined by the gtsam
-fixed-lag smoother of :mod:`geometry.smoother`.
+coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Per frame:
+
+1. essential matrix (MAGSAC) against the previous frame: tracks far from it are outliers;
+2. before a map exists, wait for parallax against the oldest frame of the initialisation window
+   that still shares enough tracks, then E + recoverPose (the first baseline is the unit of
+   length, or the previous map's speed after a loss) and triangulate the first landmarks;
+3. afterwards, PnP (RANSAC + LM refinement) against the landmarks gives the pose, so one scale
+   is carried along the sequence; landmark reprojection and the epipolar geometry to the last
+   keyframe flag more outliers;
+4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
+   there from their oldest keyframe observation, and the gtsam fixed-lag smoother
+   (:mod:`geometry.smoother`) refines keyframe poses and landmarks;
+5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept), a motion a
+   pure rotation explains is "rotation" (with too few landmarks the camera rotates about the
+   keyframe centre), and too few tracks / PnP inliers is "lost": the last pose is kept and a new
+   map is initialised from there.
+
+``trajectory()`` returns every frame's best pose: smoothed keyframes, non-keyframes as their
+relative pose to their keyframe composed onto its smoothed pose.
 """
 
 from __future__ import annotations
@@ -45,6 +60,22 @@ class OdometryConfig:
     rotation_fallback_px: float = 2.0  # PnP failed: rotation about the keyframe if this fits
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "ransac_threshold_px",
+            "epipolar_outlier_px",
+            "pnp_threshold_px",
+            "outlier_threshold_px",
+            "triangulation_max_error_px",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"OdometryConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.min_pnp_points < 6 or self.min_tracks < 5 or self.init_min_landmarks < 5:
+            raise ValueError(
+                "OdometryConfig: min_pnp_points must be >= 6 and min_tracks, init_min_landmarks"
+                f" >= 5; got {self.min_pnp_points}, {self.min_tracks}, {self.init_min_landmarks}"
+            )
 
 
 @dataclass
@@ -104,7 +135,12 @@ class Odometry:
     def __init__(self, camera, config: OdometryConfig | None = None):
         self.camera = camera
         self.config = config or OdometryConfig()
-        K = np.asarray(camera.K, dtype=np.float64)
+        K = np.asarray(getattr(camera, "K", None), dtype=np.float64)
+        if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0):
+            raise ValueError(
+                "Odometry: camera must be a geometry.camera.Camera with a 3x3 K and positive "
+                f"focal lengths, got {type(camera).__name__}"
+            )
         self.focal = float(0.5 * (K[0, 0] + K[1, 1]))
         self._Kn = np.diag([self.focal, self.focal, 1.0])  # PnP on normalised * focal
         self._frames: list[_Frame] = []
