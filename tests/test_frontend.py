@@ -94,6 +94,9 @@ def test_track_ids_persist_with_ages_and_velocity():
     np.testing.assert_allclose(
         last.tracks.normalized, (last.tracks.pixels - [79.5, 59.5]) / 100.0, atol=1e-6
     )
+    conf = last.tracks.confidence
+    assert (conf[~tracked] == 1).all() and ((conf[tracked] > 0) & (conf[tracked] <= 1)).all()
+    assert conf[tracked].mean() < 1  # KLT's forward-backward confidence, not a constant
     for key in ("prepare", "track", "redetect", "odometry", "geometry", "total"):
         assert key in last.timings_ms
 

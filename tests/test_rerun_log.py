@@ -31,7 +31,7 @@ def _result(i: int, *, skipped: bool = False, keyframe: bool = False) -> FrameRe
             velocity=np.zeros((n, 2), np.float32),
             age=np.ones(n, np.int32),
             status=status,
-            inlier=np.ones(n, bool),
+            confidence=np.ones(n, np.float32),
         ),
         ended=EndedTracks(
             ids=np.array([100, 101], np.int64),

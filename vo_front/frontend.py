@@ -67,7 +67,7 @@ class Tracks:
     velocity: np.ndarray  # (N, 2) float32 pixel velocity (px / frame), 0 for new tracks
     age: np.ndarray  # (N,) int32 frames observed, 1 for a track born in this frame
     status: np.ndarray  # (N,) str "new" | "tracked"
-    inlier: np.ndarray  # (N,) bool, the odometry's inlier flag (new tracks: True)
+    confidence: np.ndarray  # (N,) float32 tracker confidence of the last step, 1 for new
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -200,7 +200,7 @@ class Frontend:
         t = time.perf_counter()
         if self._prev is not None and len(self.table):
             out = self.tracker.track(self._prev, self.table.points, feats)
-            ended.append(self._end_rejected(out.points, out.status))
+            ended.append(self._end_rejected(out.points, out.status, out.confidence))
         timings["track"] = _ms(t)
 
         textureless = float(grey.std()) < self.config.min_texture
@@ -241,8 +241,6 @@ class Frontend:
         if outlier.any():
             ended.append(self.table.end(outlier, EndReason.OUTLIER))
             normalized = normalized[~outlier]
-            inliers = inliers[~outlier]
-        inliers = inliers | self.table.is_new
 
         self._prev = feats
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
@@ -262,7 +260,7 @@ class Frontend:
                 velocity=table.velocity.copy(),
                 age=table.age.copy(),
                 status=np.where(table.is_new, "new", "tracked"),
-                inlier=inliers,
+                confidence=table.confidence.copy(),
             ),
             ended=EndedTracks.concat(ended),
             pose=pose,
@@ -282,7 +280,9 @@ class Frontend:
         )
 
     # ------------------------------------------------------------------ helpers
-    def _end_rejected(self, points: np.ndarray, status: np.ndarray) -> EndedTracks:
+    def _end_rejected(
+        self, points: np.ndarray, status: np.ndarray, confidence: np.ndarray
+    ) -> EndedTracks:
         """Move the tracks the tracker kept, end the rest with their reasons."""
         points = np.asarray(points, np.float32).reshape(-1, 2)
         status = np.asarray(status).astype(np.int64).reshape(-1)
@@ -300,7 +300,7 @@ class Frontend:
         reason = np.where(finite & ~inside, EndReason.LEFT_IMAGE, reason).astype("<U16")
         keep = (status == int(TrackStatus.TRACKED)) & inside
         gone = self.table.end(~keep, reason, pixels=points)
-        self.table.move(points[keep])
+        self.table.move(points[keep], np.asarray(confidence, np.float32).reshape(-1)[keep])
         return gone
 
     def _skipped(self, index: int, timestamp: float, message: str, t_start: float) -> FrameResult:
@@ -316,7 +316,7 @@ class Frontend:
                 velocity=np.zeros_like(table.velocity),
                 age=table.age.copy(),
                 status=np.where(table.is_new, "new", "tracked"),
-                inlier=np.ones(len(table), bool),
+                confidence=table.confidence.copy(),
             ),
             ended=EndedTracks.empty(),
             pose=None,

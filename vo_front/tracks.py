@@ -82,6 +82,7 @@ class TrackTable:
         self.points = np.zeros((0, 2), np.float32)
         self.age = np.zeros(0, np.int32)
         self.velocity = np.zeros((0, 2), np.float32)  # px / frame, last step
+        self.confidence = np.zeros(0, np.float32)  # tracker confidence of the last step
         self.is_new = np.zeros(0, bool)
         # history[:, -1] is the newest position; unfilled slots are NaN.
         self.history = np.full((0, self.max_history, 2), np.nan, np.float32)
@@ -93,11 +94,15 @@ class TrackTable:
     def next_id(self) -> int:
         return self._next_id
 
-    def move(self, points: np.ndarray) -> None:
+    def move(self, points: np.ndarray, confidence: np.ndarray | None = None) -> None:
         """Set the new position of every live track (one frame passed): ages +1, velocity."""
         points = np.asarray(points, np.float32).reshape(-1, 2)
         if len(points) != len(self):
             raise ValueError(f"move: got {len(points)} points for {len(self)} live tracks")
+        if confidence is None:
+            self.confidence = np.ones(len(self), np.float32)
+        else:
+            self.confidence = np.asarray(confidence, np.float32).reshape(len(self)).copy()
         self.velocity = points - self.points
         self.points = points.copy()
         self.age = self.age + 1
@@ -117,6 +122,7 @@ class TrackTable:
         self.points = np.concatenate([self.points, points])
         self.age = np.concatenate([self.age, np.ones(n, np.int32)])
         self.velocity = np.concatenate([self.velocity, np.zeros((n, 2), np.float32)])
+        self.confidence = np.concatenate([self.confidence, np.ones(n, np.float32)])
         self.is_new = np.concatenate([self.is_new, np.ones(n, bool)])
         self.history = np.concatenate([self.history, hist])
         return new_ids
@@ -151,6 +157,7 @@ class TrackTable:
         self.points = self.points[keep]
         self.age = self.age[keep]
         self.velocity = self.velocity[keep]
+        self.confidence = self.confidence[keep]
         self.is_new = self.is_new[keep]
         self.history = self.history[keep]
         return ended
