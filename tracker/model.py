@@ -27,13 +27,13 @@ from tracker.attention import EncoderLayer
 
 default_conf: dict[str, Any] = {
     "descriptor_dim": 64,  # XFeat descriptors
-    "fine_input_dim": 24 + 64,  # XFeat block2 (1/4 res) + descriptors, sampled per position
+    "fine_input_dim": 24,  # XFeat block2 channels (1/4 resolution)
     "d_model": 64,
     "num_heads": 4,
-    "num_layers": 4,  # each = one self + one cross layer
+    "num_layers": 2,  # each = one self + one cross layer
     "pos_hidden": 32,
     "temperature": 0.05,  # initial similarity temperature (learned)
-    "ocl_bias": -8.0,  # initial logit offset of the OCL token (learned)
+    "ocl_bias": 0.0,  # logit offset of the OCL token (learned); ~0 vs ~18 for a match
     "fine_dim": 32,
     "fine_radius": 4,  # fine window: offsets -r..r px around the coarse position, 1 px apart
     "fine_temperature": 0.1,
@@ -161,12 +161,18 @@ def coarse_positions(prob: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, 
 
 
 class FineRegressor(nn.Module):
-    """Sub-pixel refinement: correlate the query's fine descriptor with a (2r+1)^2 window."""
+    """Sub-pixel refinement: correlate the query's fine descriptor with a (2r+1)^2 window.
+
+    Fine descriptors: a 1/4-resolution map W_a block2 + upsample(W_b descriptors), built
+    once per call in channels-last layout (grid_sample is ~2x faster on it), then sampled
+    bilinearly at the query and at the window positions.
+    """
 
     def __init__(self, conf: dict[str, Any]) -> None:
         super().__init__()
         self.radius = int(conf["fine_radius"])
-        self.proj = nn.Linear(conf["fine_input_dim"], conf["fine_dim"])
+        self.proj_fine = nn.Conv2d(conf["fine_input_dim"], conf["fine_dim"], 1)
+        self.proj_coarse = nn.Conv2d(conf["descriptor_dim"], conf["fine_dim"], 1, bias=False)
         self.context = nn.Linear(conf["d_model"], conf["fine_dim"])
         nn.init.zeros_(self.context.weight)
         nn.init.zeros_(self.context.bias)
@@ -175,18 +181,19 @@ class FineRegressor(nn.Module):
         oy, ox = torch.meshgrid(r, r, indexing="ij")
         self.register_buffer("offsets", torch.stack([ox, oy], -1).reshape(-1, 2), persistent=False)
 
-    @staticmethod
-    def features(fine: torch.Tensor, feats: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Concat of 1/4-res block2 and 1/8-res normalised descriptors at pixel points."""
-        return torch.cat([sample_map(fine, points, 4), sample_map(feats, points, 8)], dim=-1)
+    def fine_map(self, fine: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        """(B, fine_dim, H/4, W/4) fine descriptor map of one image."""
+        coarse = F.interpolate(self.proj_coarse(feats), size=fine.shape[-2:], mode="bilinear")
+        return (self.proj_fine(fine) + coarse).contiguous(memory_format=torch.channels_last)
 
     def forward(self, fine1, feats1, points1, fine2, feats2, coarse, query_token) -> torch.Tensor:
         """Refined positions (B, N, 2) = coarse + soft-argmax offset in [-r, r] px."""
         b, n, _ = points1.shape
-        q = self.proj(self.features(fine1, feats1, points1)) + self.context(query_token)
+        q = sample_map(self.fine_map(fine1, feats1), points1, 4) + self.context(query_token)
         window = coarse[:, :, None, :] + self.offsets  # (B, N, K, 2)
         k = self.offsets.shape[0]
-        f2 = self.proj(self.features(fine2, feats2, window.reshape(b, n * k, 2))).view(b, n, k, -1)
+        f2 = sample_map(self.fine_map(fine2, feats2), window.reshape(b, n * k, 2), 4)
+        f2 = f2.view(b, n, k, -1)
         corr = torch.einsum("bnc,bnkc->bnk", F.normalize(q, dim=-1), F.normalize(f2, dim=-1))
         weights = torch.softmax(corr / self.log_temperature.exp(), dim=-1)
         return coarse + weights @ self.offsets

@@ -35,7 +35,7 @@ from tracker.checkpoint import load_checkpoint, load_state, save_checkpoint
 from tracker.model import TransformerTracker
 
 STAGES = ("primitives", "occlusion", "homography", "fine")
-STAGE_SHARES = {"primitives": 0.1, "occlusion": 0.15, "homography": 0.5, "fine": 0.25}
+STAGE_SHARES = {"primitives": 0.1, "occlusion": 0.1, "homography": 0.55, "fine": 0.25}
 
 
 @dataclass
@@ -58,8 +58,8 @@ class TrainConfig:
     val_every: int = 200
     save_minutes: float = 3.0
     seed: int = 0
-    threads: int | None = None
-    workers: int = 1
+    threads: int = 1  # 2 threads ran 3-10x slower on the shared, loaded 2-core CPU
+    workers: int = 0  # pair generation is ~11 ms/pair, small next to a training step
     bf16: bool = False
     model: dict = field(default_factory=dict)  # TransformerTracker config overrides
 
@@ -261,6 +261,31 @@ def set_trainable(model: TransformerTracker, stage: str) -> list[nn.Parameter]:
     return [p for p in model.parameters() if p.requires_grad]
 
 
+#: The OCL logit must climb ~18 (cosine 0.9 / temperature 0.05) to compete with a match;
+#: at lr 2e-4 Adam moves a scalar ~2e-4 per step, so the OCL bias and token learn faster.
+FAST_LR = {"coarse.ocl_bias": 50.0, "ocl_token": 5.0}
+
+
+def param_groups(model: nn.Module, params: list[nn.Parameter], lr: float) -> list[dict]:
+    ids = {id(p) for p in params}
+    groups, rest = [], []
+    for name, p in model.named_parameters():
+        if id(p) not in ids:
+            continue
+        if name in FAST_LR:
+            groups.append(
+                {
+                    "params": [p],
+                    "lr": lr * FAST_LR[name],
+                    "base_lr": lr * FAST_LR[name],
+                    "weight_decay": 0.0,
+                }
+            )
+        else:
+            rest.append(p)
+    return [{"params": rest, "lr": lr, "base_lr": lr}, *groups]
+
+
 def stage_plan(cfg: TrainConfig) -> list[tuple[str, int]]:
     if cfg.stage == "all":
         plan = [(s, int(round(cfg.steps * STAGE_SHARES[s]))) for s in STAGES]
@@ -406,7 +431,9 @@ def train(
             continue
         params = set_trainable(model, stage)
         lr = cfg.fine_lr if stage == "fine" else cfg.lr
-        optimizer = torch.optim.AdamW(params, lr=lr, weight_decay=cfg.weight_decay)
+        optimizer = torch.optim.AdamW(
+            param_groups(model, params, lr), weight_decay=cfg.weight_decay
+        )
         first = start_step if si == start_stage else 0
         if si == start_stage and opt_state is not None and first > 0:
             optimizer.load_state_dict(opt_state)
@@ -433,7 +460,7 @@ def train(
         for step in bar:
             batch = next(stream)
             for g in optimizer.param_groups:
-                g["lr"] = lr * lr_factor(step, n_steps, min(cfg.warmup, n_steps // 5 + 1))
+                g["lr"] = g["base_lr"] * lr_factor(step, n_steps, min(cfg.warmup, n_steps // 5 + 1))
             img1, img2 = batch["image1"].to(device), batch["image2"].to(device)
             p1, p2 = batch["points1"].to(device), batch["points2"].to(device)
             visible = batch["visible"].to(device)
@@ -470,7 +497,7 @@ def train(
                 "step_s": time.monotonic() - t0,
                 "minutes": (time.monotonic() - t_start) / 60,
             }
-            row.update({k: float(v) for k, v in losses.items()})
+            row.update({k: float(v.detach()) for k, v in losses.items()})
             log.train(row)
             if main:
                 bar.set_postfix(loss=f"{row['loss']:.3f}")
@@ -550,7 +577,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--resume", default=None)
     p.add_argument("--batch", type=int, default=TrainConfig.batch)
     p.add_argument("--lr", type=float, default=TrainConfig.lr)
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--threads", type=int, default=TrainConfig.threads)
     p.add_argument("--workers", type=int, default=TrainConfig.workers)
     p.add_argument("--size", type=int, nargs=2, default=(256, 256), metavar=("H", "W"))
     p.add_argument("--points", type=int, default=TrainConfig.points)

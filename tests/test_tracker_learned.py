@@ -1,0 +1,108 @@
+"""LearnedTracker through the registry with the shipped weights."""
+
+import cv2
+import numpy as np
+import pytest
+
+from tracker.base import TrackStatus
+from tracker.errors import TrackerInputError
+from tracker.learned import LearnedTracker, shipped_weights
+from tracker.registry import create_tracker
+
+
+def textured(h=128, w=160, seed=0):
+    rng = np.random.default_rng(seed)
+    img = cv2.resize(
+        rng.random((h // 8, w // 8)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC
+    )
+    img += 0.3 * cv2.resize(rng.random((h // 2, w // 2)).astype(np.float32), (w, h))
+    img = (img - img.min()) / (img.max() - img.min())
+    return (img * 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    assert shipped_weights().is_file()
+    return create_tracker("transformer", num_threads=1)
+
+
+def test_shipped_weights_load_via_registry(tracker):
+    assert isinstance(tracker, LearnedTracker)
+    assert tracker.name == "transformer"
+
+
+def test_tracks_a_known_shift(tracker):
+    img = textured()
+    m = np.float32([[1, 0, 5.0], [0, 1, 3.0]])
+    img2 = cv2.warpAffine(img, m, (160, 128), borderMode=cv2.BORDER_REFLECT)
+    a, b = tracker.prepare(img), tracker.prepare(img2)
+    ys, xs = np.mgrid[24:100:12, 24:130:12]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    out = tracker.track(a, pts, b)
+    assert out.points.shape == pts.shape and out.status.dtype == np.uint8
+    ok = out.status == TrackStatus.TRACKED
+    assert ok.mean() > 0.8
+    err = np.linalg.norm(out.points[ok] - (pts[ok] + [5.0, 3.0]), axis=1)
+    assert np.median(err) < 3.0
+    assert np.all((out.confidence >= 0) & (out.confidence <= 1))
+
+
+def test_bad_points_never_crash(tracker):
+    f = tracker.prepare(textured())
+    empty = tracker.track(f, np.zeros((0, 2), np.float32), f)
+    assert len(empty) == 0 and empty.points.shape == (0, 2)
+    pts = np.array(
+        [[np.nan, 1.0], [np.inf, 2.0], [500.0, 10.0], [-3.0, 5.0], [40.0, 40.0]], np.float32
+    )
+    out = tracker.track(f, pts, f)
+    assert list(out.status[:4]) == [TrackStatus.INVALID] * 4
+    assert out.status[4] == TrackStatus.TRACKED
+    assert np.isnan(out.points[:4]).all()
+    only_bad = tracker.track(f, pts[:2], f)
+    assert (only_bad.status == TrackStatus.INVALID).all()
+    with pytest.raises(TrackerInputError, match=r"\(N, 2\)"):
+        tracker.track(f, np.zeros((3,), np.float32), f)
+
+
+def test_image_of_another_size_than_its_features(tracker):
+    f = tracker.prepare(textured())
+    f.image = textured(96, 128)
+    f.shape = (96, 128)
+    with pytest.raises(TrackerInputError, match="do not match its features"):
+        tracker.track(f, np.zeros((1, 2), np.float32), f)
+    with pytest.raises(TrackerInputError, match="LearnedFeatures"):
+        tracker.track(create_tracker("klt").prepare(textured()), np.zeros((1, 2)), f)
+
+
+def test_different_image_sizes_track(tracker):
+    a, b = tracker.prepare(textured()), tracker.prepare(textured(96, 120))
+    out = tracker.track(a, np.array([[50.0, 50.0]], np.float32), b)
+    assert out.status.shape == (1,)
+
+
+def test_forward_backward_check_flags(tracker):
+    img = textured()
+    fb = LearnedTracker(fb_check=True, fb_threshold=6.0)
+    a = fb.prepare(img)
+    noise = fb.prepare(np.random.default_rng(3).integers(0, 255, img.shape, np.uint8))
+    pts = np.stack(np.meshgrid(np.arange(20, 140, 20), np.arange(20, 110, 20)), -1)
+    pts = pts.reshape(-1, 2).astype(np.float32)
+    same = fb.track(a, pts, a)
+    assert (same.status == TrackStatus.TRACKED).mean() > 0.75
+    other = fb.track(a, pts, noise)
+    assert (other.status != TrackStatus.TRACKED).mean() > 0.5
+    assert (other.status == TrackStatus.FB_FAILED).any()
+
+
+def test_detect_mask_distance_spread(tracker):
+    f = tracker.prepare(textured(seed=5))
+    det = tracker.detect(f, max_points=30, min_distance=10.0)
+    assert 0 < len(det) <= 30
+    assert np.all(np.diff(det.scores) <= 0)
+    d = np.linalg.norm(det.points[:, None] - det.points[None], axis=2) + np.eye(len(det)) * 1e9
+    assert d.min() >= 10.0 - 1e-3
+    mask = np.zeros((128, 160), np.uint8)
+    mask[64:, :] = 255
+    det_m = tracker.detect(f, max_points=30, mask=mask)
+    assert len(det_m) > 0 and (det_m.points[:, 1] >= 63.5).all()
+    assert len(tracker.detect(f, 0)) == 0

@@ -1,0 +1,129 @@
+"""Model pieces: linear attention, identity initialisation, OCL token, overfitting."""
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from tracker.attention import EncoderLayer, linear_attention, quadratic_attention
+from tracker.model import TransformerTracker, cell_centres, coarse_positions, sample_map
+from tracker.train import coarse_losses, soft_cell_targets
+
+
+def test_linear_attention_equals_quadratic_form():
+    g = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(2, n, 4, 8, generator=g) for n in (5, 7, 7))
+    assert torch.allclose(linear_attention(q, k, v), quadratic_attention(q, k, v), atol=1e-5)
+
+
+def test_encoder_layer_identity_init():
+    layer = EncoderLayer(16, 4, identity_init=True)
+    x, s = torch.randn(1, 5, 16), torch.randn(1, 9, 16)
+    assert torch.equal(layer(x, s), x)
+
+
+def test_sample_map_hits_cell_centres():
+    fmap = torch.arange(12.0).view(1, 1, 3, 4)
+    pts = cell_centres(3, 4)[None]
+    assert torch.allclose(sample_map(fmap, pts, 8)[0, :, 0], torch.arange(12.0), atol=1e-5)
+
+
+def test_identity_init_scores_by_cosine_similarity():
+    torch.manual_seed(0)
+    model = TransformerTracker({"num_layers": 2}).eval()
+    f1, f2 = torch.randn(1, 64, 4, 5), torch.randn(1, 64, 4, 5)
+    pts = cell_centres(4, 5)[None]
+    with torch.no_grad():
+        out = model.forward_coarse(f1, pts, f2)
+    d1 = F.normalize(f1, dim=1).flatten(2)[0].T
+    d2 = F.normalize(f2, dim=1).flatten(2)[0].T
+    cos = d1 @ d2.T / 0.05
+    expected = torch.log_softmax(torch.cat([cos, torch.zeros(20, 1)], 1), 1)
+    # OCL column differs (its token is a small random vector); the cell scores match.
+    got = out["log_prob"][0]
+    assert torch.allclose(
+        got[:, :-1] - got[:, :-1].logsumexp(1, keepdim=True),
+        expected[:, :-1] - expected[:, :-1].logsumexp(1, keepdim=True),
+        atol=1e-4,
+    )
+
+
+def test_points_land_on_their_cell_and_share_cells():
+    model = TransformerTracker().eval()
+    f = torch.randn(1, 64, 4, 6)
+    pts = torch.tensor([[[19.5, 11.5], [19.5, 11.5], [3.5, 3.5]]])  # two queries, one cell
+    with torch.no_grad():
+        out = model.forward_coarse(f, pts, f)
+    assert torch.allclose(out["coarse"][0, 0], out["coarse"][0, 1])
+    assert (out["coarse"][0] - pts[0]).norm(dim=-1).max() < 4.0
+    assert not out["is_ocl"].any()
+
+
+def test_ocl_token_wins_for_point_without_counterpart():
+    torch.manual_seed(1)
+    model = TransformerTracker().eval()
+    with torch.no_grad():
+        model.coarse.ocl_bias.fill_(10.0)  # a trained threshold: OCL beats cosine < ~0.5
+    basis = torch.eye(64)
+    f1 = basis[:12].T.reshape(1, 64, 3, 4).clone()
+    f2 = f1.clone()
+    f2[0, :, 1, 2] = basis[40]  # the content of cell 6 of image 1 is nowhere in image 2
+    pts = cell_centres(3, 4)[None]
+    with torch.no_grad():
+        out = model.forward_coarse(f1, pts, f2)
+    assert out["is_ocl"][0, 6]
+    assert out["is_ocl"][0].sum() == 1
+    others = torch.arange(12) != 6
+    assert torch.allclose(out["coarse"][0, others], pts[0, others], atol=1.0)
+
+
+def test_coarse_soft_argmax_is_weighted_mean_of_3x3():
+    prob = torch.zeros(1, 1, 12)  # 3 x 4 grid
+    prob[0, 0, 5] = 0.6  # cell (1, 1)
+    prob[0, 0, 6] = 0.4  # cell (1, 2)
+    pos, mass = coarse_positions(prob, 3, 4)
+    assert torch.allclose(pos[0, 0], torch.tensor([11.5 + 0.4 * 8, 11.5]))
+    assert math.isclose(float(mass), 1.0, rel_tol=1e-6)
+
+
+def test_soft_targets_interpolate_the_true_position():
+    pts = torch.tensor([[[13.0, 20.0], [3.5, 3.5], [0.0, 0.0]]])
+    idx, w = soft_cell_targets(pts, 4, 5)
+    assert torch.allclose(w.sum(-1), torch.ones(1, 3))
+    centres = cell_centres(4, 5)
+    mean = (centres[idx] * w[..., None]).sum(-2)
+    assert torch.allclose(mean[0, :2], pts[0, :2], atol=1e-4)
+
+
+def test_tiny_model_overfits_a_batch():
+    torch.manual_seed(0)
+    model = TransformerTracker(
+        {"d_model": 32, "num_heads": 2, "num_layers": 1, "identity_init": False}
+    )
+    f1 = torch.randn(2, 64, 4, 4)
+    f2 = torch.randn(2, 64, 4, 4)
+    p1 = torch.rand(2, 16, 2) * 31
+    p2 = torch.rand(2, 16, 2) * 31
+    visible = torch.rand(2, 16) > 0.25
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(60):
+        out = model.forward_coarse(f1, p1, f2)
+        loss = coarse_losses(out, p2, visible, 4, 4, 1.0, 0.1)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.3 * losses[0]
+
+
+def test_fine_stage_shapes_and_gradients():
+    model = TransformerTracker()
+    f1, f2 = torch.randn(2, 64, 4, 4), torch.randn(2, 64, 4, 4)
+    fi1, fi2 = torch.randn(2, 24, 8, 8), torch.randn(2, 24, 8, 8)
+    p1 = torch.rand(2, 5, 2) * 31
+    out = model(f1, p1, f2, fi1, fi2)
+    assert out["fine"].shape == (2, 5, 2)
+    assert ((out["fine"] - out["coarse"]).abs() <= model.conf["fine_radius"] + 1e-4).all()
+    out["fine"].sum().backward()
+    assert model.fine.proj_fine.weight.grad is not None
