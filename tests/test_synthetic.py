@@ -332,3 +332,19 @@ def test_klt_agrees_with_the_gt_tracks(sequence):
     assert ok.sum() > 50
     err = np.linalg.norm(q[ok] - g[ok], axis=1)
     assert np.median(err) < 0.3
+
+
+def test_textures_from_several_folders(tmp_path):
+    rng = np.random.default_rng(0)
+    folders = [tmp_path / "a", tmp_path / "b"]
+    for k, folder in enumerate(folders):
+        folder.mkdir()
+        for j in range(2):
+            img = cv2.resize(rng.integers(0, 256, (12, 16, 3), dtype=np.uint8), (64, 48))
+            cv2.imwrite(str(folder / f"{k}{j}.png"), img)
+    (folders[1] / "notes.txt").write_text("not an image")
+    scene = SyntheticScene.build(seed=1, textures=folders, num_boxes=1, **SMALL)
+    image, depth = scene.render(_pose([1.9, 0.0, 0.0]))
+    assert image.std() > 10 and np.all(np.isfinite(depth))
+    with pytest.raises(SequenceError, match="does not exist"):
+        SyntheticScene.build(textures=[folders[0], tmp_path / "missing"], **SMALL)

@@ -42,7 +42,7 @@ class SyntheticConfig:
     fps: float = 30.0
     speed: float | None = None  # m/s along the path
     rotation_rate: float | None = None  # RMS angular rate of the look-around, deg/s
-    textures: str | Path | None = None  # folder of photos; None = procedural textures
+    textures: str | Path | list[str | Path] | None = None  # photo folder(s); None = procedural
     focal: float | None = None  # pixels; None = 525 * width / 640 (TUM-like field of view)
     noise_sigma: float = 1.0  # Gaussian sensor noise, grey levels (0..255)
     exposure_variation: float | None = None  # amplitude of log exposure gain

@@ -18,6 +18,7 @@ import numpy as np
 from vo_front.synthetic.config import PROFILES
 from vo_front.synthetic.photometric import apply_photometric
 from vo_front.synthetic.scene import SyntheticScene
+from vo_front.synthetic.textures import TextureSource
 from vo_front.synthetic.trajectory_profiles import CameraPath
 
 __all__ = ["PAIR_PROFILES", "RenderedPair", "render_pair"]
@@ -47,7 +48,12 @@ class RenderedPair:
 
 @lru_cache(maxsize=2)
 def _scene(
-    seed: int, width: int, height: int, textures: str | None, num_boxes: int, texel: float
+    seed: int,
+    width: int,
+    height: int,
+    textures: tuple[str, ...] | None,
+    num_boxes: int,
+    texel: float,
 ) -> SyntheticScene:
     return SyntheticScene.build(seed, width, height, None, textures, num_boxes, texel)
 
@@ -56,7 +62,7 @@ def render_pair(
     seed: int,
     width: int = 320,
     height: int = 256,
-    textures: str | Path | None = None,
+    textures: TextureSource | None = None,
     profile: str | None = None,
     max_gap: int = 8,
     motion_scale: tuple[float, float] = (0.5, 2.0),
@@ -71,7 +77,8 @@ def render_pair(
 
     The pair is two frames ``1..max_gap`` apart (at 30 Hz) on a random profile's
     path (``profile=None``: drawn from ``PAIR_PROFILES``), with speed and rotation
-    rate scaled by a factor in ``motion_scale``; image 2's exposure differs by
+    rate scaled by a factor in ``motion_scale``; ``textures``: a photo folder or a list
+    of folders (None = procedural); image 2's exposure differs by
     ``exp(U(-j, j))``. Scene ``seed // pairs_per_scene`` is built once and cached.
     """
     rng = np.random.default_rng([int(seed), 51])
@@ -83,7 +90,12 @@ def render_pair(
         raise ValueError(f"unknown profile {profile!r}; use one of {sorted(PROFILES)}")
     if max_gap < 1:
         raise ValueError(f"max_gap must be >= 1 frame, got {max_gap}")
-    tex = None if textures is None else str(textures)
+    if textures is None:
+        tex = None
+    elif isinstance(textures, (str, Path)):
+        tex = (str(textures),)
+    else:
+        tex = tuple(str(t) for t in textures)
     scene_seed = int(seed) // max(1, pairs_per_scene)
     scene = _scene(scene_seed, int(width), int(height), tex, num_boxes, float(texel_size))
     speed, rate, _, _ = PROFILES[profile]

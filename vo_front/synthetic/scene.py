@@ -10,14 +10,19 @@ between them (see ``trajectory_profiles``), never inside a box.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from geometry.camera import PinholeCamera
 from vo_front.synthetic.config import SyntheticConfig
 from vo_front.synthetic.raster import NEAR, PlaneSet, RenderBuffers, raycast, render_planes
-from vo_front.synthetic.textures import find_photos, load_photo, mip_pyramid, procedural_texture
+from vo_front.synthetic.textures import (
+    TextureSource,
+    find_photos,
+    load_photo,
+    mip_pyramid,
+    procedural_texture,
+)
 
 __all__ = ["ROOM_HALF", "Box", "SyntheticScene", "make_camera"]
 
@@ -152,11 +157,12 @@ class SyntheticScene:
         width: int = 640,
         height: int = 480,
         focal: float | None = None,
-        textures: str | Path | None = None,
+        textures: TextureSource | None = None,
         num_boxes: int = 5,
         texel_size: float = 0.005,
     ) -> SyntheticScene:
-        """Random layout and textures for ``seed`` (procedural unless ``textures`` is a folder)."""
+        """Random layout and textures for ``seed``: procedural, or photos when ``textures``
+        is a folder (or a list of folders)."""
         rng = np.random.default_rng([int(seed), 11])
         tex_rng = np.random.default_rng([int(seed), 12])
         boxes = _layout(rng, num_boxes)

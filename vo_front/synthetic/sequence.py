@@ -160,7 +160,9 @@ def render_sequence_stats(
         "fps_total": c.frames / elapsed,
     }
     cfg = dataclasses.asdict(c)
-    cfg["textures"] = None if c.textures is None else str(c.textures)
+    tex = c.textures
+    if tex is not None:
+        cfg["textures"] = str(tex) if isinstance(tex, (str, Path)) else [str(t) for t in tex]
     meta = {
         "generator": "vo_front.synthetic",
         "config": cfg,

@@ -8,6 +8,7 @@ exist at every scale. Each texture is a BGR uint8 image plus a mip pyramid
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -17,6 +18,7 @@ from vo_front.errors import SequenceError
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "TextureSource",
     "find_photos",
     "load_photo",
     "mip_pyramid",
@@ -110,20 +112,31 @@ def procedural_texture(rng: np.random.Generator, width: int, height: int) -> np.
     return img
 
 
-def find_photos(folder: str | Path) -> list[Path]:
-    """Sorted image files directly inside ``folder``; SequenceError if none or missing."""
-    p = Path(folder)
-    if not p.is_dir():
-        raise SequenceError(
-            f"textures folder {str(p)!r} does not exist or is not a directory; pass a folder "
-            "of photos (e.g. ../shared/data/photos/bsds_train) or omit it for procedural textures"
-        )
-    files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise SequenceError(
-            f"textures folder {str(p)!r} holds no images ({', '.join(IMAGE_SUFFIXES)}); "
-            "pass a folder of photos or omit it for procedural textures"
-        )
+TextureSource = str | Path | Sequence[str | Path]
+
+
+def find_photos(folders: TextureSource) -> list[Path]:
+    """Sorted image files directly inside ``folders`` (one folder or several, in order);
+    SequenceError if a folder is missing or holds no images."""
+    paths = [folders] if isinstance(folders, (str, Path)) else list(folders)
+    if not paths:
+        raise SequenceError("textures: an empty list of folders; pass at least one folder")
+    files: list[Path] = []
+    for folder in paths:
+        p = Path(folder)
+        if not p.is_dir():
+            raise SequenceError(
+                f"textures folder {str(p)!r} does not exist or is not a directory; pass a "
+                "folder of photos (e.g. ../shared/data/photos/bsds_train) or omit it for "
+                "procedural textures"
+            )
+        found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+        if not found:
+            raise SequenceError(
+                f"textures folder {str(p)!r} holds no images ({', '.join(IMAGE_SUFFIXES)}); "
+                "pass a folder of photos or omit it for procedural textures"
+            )
+        files += found
     return files
 
 
