@@ -244,3 +244,27 @@ def test_primitives_without_occluded_points() -> None:
     ds = make_pair_dataset("primitives", "train", primitives_config(include_occluded=False), seed=2)
     for i in range(4):
         assert ds.sample_numpy(i)["visible"].all()
+
+
+# --------------------------------------------------------------------------- rendered
+
+
+def test_rendered_pairs_follow_the_renderer() -> None:
+    from tracker.data.homography import Photometric
+
+    cfg = PairConfig(height=96, width=128, num_points=64, jitter=Photometric(), num_samples=6)
+    cfg.data_root = None
+    ds = make_pair_dataset("rendered", "val", cfg, seed=0)
+    errors = []
+    for i, s in enumerate(ds):
+        assert s["image1"].shape == (1, 96, 128) and s["points1"].shape == (64, 2)
+        raw = ds.sample_numpy(i)
+        v = raw["visible"]
+        p1, p2 = raw["points1"][v], raw["points2"][v]
+        a = cv2.remap(raw["image1"].astype(np.float32), p1[:, :1], p1[:, 1:], cv2.INTER_LINEAR)
+        b = cv2.remap(raw["image2"].astype(np.float32), p2[:, :1], p2[:, 1:], cv2.INTER_LINEAR)
+        errors.append(np.median(np.abs(a - b)))
+    # same surface point: similar grey level (sensor noise, exposure change, resampling)
+    assert np.median(errors) < 12.0
+    assert len(errors) == 6
+    np.testing.assert_array_equal(ds.sample_numpy(3)["points1"], ds.sample_numpy(3)["points1"])

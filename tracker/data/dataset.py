@@ -15,8 +15,9 @@ from tracker.data.photos import DataError
 
 #: A sample as numpy: image1/image2 uint8 (H, W), points1/points2 float32 (N, 2), visible bool.
 NumpySample = dict[str, np.ndarray]
-#: make(rng) -> a sample, or None to ask for a fresh draw.
-SampleMaker = Callable[[np.random.Generator], "NumpySample | None"]
+#: make(rng, key, attempt) -> a sample, or None to ask for a fresh draw (attempt + 1);
+#: key = (epoch << 32) + index: neighbouring samples have neighbouring keys.
+SampleMaker = Callable[[np.random.Generator, int, int], "NumpySample | None"]
 
 _KIND_CODES = {"homography": 1, "primitives": 2, "rendered": 3}
 
@@ -65,7 +66,7 @@ class PairDataset(IterableDataset):
             rng = np.random.default_rng(
                 [self.seed, self.epoch, _KIND_CODES[self.kind], split_code, int(index), attempt]
             )
-            sample = self._maker(rng)
+            sample = self._maker(rng, (self.epoch << 32) + int(index), attempt)
             if sample is not None:
                 return sample
         raise DataError(

@@ -50,7 +50,9 @@ class HomographyMaker:
         self.photos, self.config = photos, config
         self.levels = [get_level(name) for name in config.levels]
 
-    def __call__(self, rng: np.random.Generator) -> NumpySample | None:
+    def __call__(
+        self, rng: np.random.Generator, key: int = 0, attempt: int = 0
+    ) -> NumpySample | None:
         cfg = self.config
         photo = self.photos[int(rng.integers(len(self.photos)))]
         level = self.levels[int(rng.integers(len(self.levels)))]
@@ -94,5 +96,5 @@ def make_pair_dataset(
     else:
         from tracker.data.rendered import RenderedMaker
 
-        maker = RenderedMaker(config, split)
+        maker = RenderedMaker(config, split, seed)
     return PairDataset(kind, split, config, seed, maker)

@@ -363,7 +363,9 @@ class PrimitivesMaker:
         noise = max(config.jitter.noise_std, config.primitives.noise_std)
         self.jitter = replace(config.jitter, noise_std=noise)
 
-    def __call__(self, rng: np.random.Generator) -> NumpySample | None:
+    def __call__(
+        self, rng: np.random.Generator, key: int = 0, attempt: int = 0
+    ) -> NumpySample | None:
         cfg = self.config
         pair = primitives_pair(rng, cfg.width, cfg.height, cfg.primitives, margin=cfg.margin)
         pair.image1 = apply_photometric(pair.image1, rng, self.jitter)
