@@ -1,0 +1,105 @@
+"""Training loop end to end on a tiny stand-in dataset; resume; export."""
+
+import json
+
+import numpy as np
+import torch
+from torch.utils.data import IterableDataset
+
+from tracker.checkpoint import load_checkpoint
+from tracker.learned import LearnedTracker
+from tracker.train import TrainConfig, export, lr_factor, main, stage_plan, train
+
+
+class ShiftPairs(IterableDataset):
+    """Stand-in for tracker.data: a smooth random image and the same image shifted."""
+
+    def __init__(self, cfg: TrainConfig, occluded: bool, seed: int, num_samples=None):
+        self.cfg, self.occluded, self.seed, self.n = cfg, occluded, seed, num_samples
+
+    def __iter__(self):
+        rng = np.random.default_rng(self.seed)
+        h, w, n = self.cfg.height, self.cfg.width, self.cfg.points
+        i = 0
+        while self.n is None or i < self.n:
+            base = torch.nn.functional.interpolate(
+                torch.from_numpy(rng.random((1, 1, h // 4 + 4, w // 4 + 4), np.float32)),
+                scale_factor=4,
+                mode="bilinear",
+            )[0]
+            dx, dy = (int(v) for v in rng.integers(-6, 7, 2))
+            img1 = base[:, 8 : 8 + h, 8 : 8 + w]
+            img2 = base[:, 8 - dy : 8 - dy + h, 8 - dx : 8 - dx + w]
+            p1 = torch.from_numpy(rng.uniform(4, [w - 5, h - 5], (n, 2)).astype(np.float32))
+            p2 = p1 + torch.tensor([dx, dy], dtype=torch.float32)
+            visible = torch.ones(n, dtype=torch.bool)
+            if self.occluded:
+                visible[: n // 5] = False
+            yield {"image1": img1, "image2": img2, "points1": p1, "points2": p2, "visible": visible}
+            i += 1
+
+
+def stand_in(kind, split, cfg, include_occluded, seed, num_samples=None):
+    return ShiftPairs(cfg, include_occluded, seed, num_samples)
+
+
+def small_config(**kw):
+    base = dict(
+        stage="all",
+        steps=10,
+        batch=2,
+        height=64,
+        width=64,
+        points=16,
+        val_pairs=2,
+        val_every=4,
+        save_minutes=0.0,
+        model={"d_model": 32, "num_heads": 2, "num_layers": 1},
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_stage_plan_and_schedule():
+    plan = stage_plan(TrainConfig(stage="all", steps=100))
+    assert [s for s, _ in plan] == ["primitives", "occlusion", "homography", "fine"]
+    assert sum(n for _, n in plan) == 100
+    assert stage_plan(TrainConfig(stage="fine", steps=7)) == [("fine", 7)]
+    assert lr_factor(0, 100, 10) < lr_factor(9, 100, 10) == 1.0
+    assert abs(lr_factor(100, 100, 10) - 0.1) < 1e-9
+
+
+def test_train_resume_export(tmp_path):
+    cfg = small_config()
+    metrics = train(cfg, tmp_path / "run", dataset_fn=stand_in)
+    for name in ("train_log.csv", "val_log.csv", "val_log.jsonl", "last.pt", "config.json"):
+        assert (tmp_path / "run" / name).is_file()
+    assert {"coarse_acc6", "fine_acc1", "ocl_recall"} <= set(metrics)
+    rows = (tmp_path / "run" / "train_log.csv").read_text().splitlines()
+    assert len(rows) == 1 + 10
+    vals = [json.loads(x) for x in (tmp_path / "run" / "val_log.jsonl").read_text().splitlines()]
+    assert vals[0]["stage"] == "init" and vals[-1]["step"] == 10
+
+    blob = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert blob["train"]["global_step"] == 10
+    # resume after stage 2 (occlusion) with a longer plan: homography + fine run again
+    mid = tmp_path / "run" / "stage_1_occlusion.pt"
+    assert load_checkpoint(mid)["train"]["global_step"] == 2
+    train(small_config(steps=12), tmp_path / "run", resume=str(mid), dataset_fn=stand_in)
+    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + 7 + 3
+
+    out = export(str(tmp_path / "run" / "last.pt"), tmp_path / "ship.pt", None, "auto")
+    shipped = load_checkpoint(out)
+    assert shipped["model"]["coarse.log_temperature"].dtype == torch.float16
+    trk = LearnedTracker(weights=str(out))
+    img = (np.random.default_rng(0).random((64, 80)) * 255).astype(np.uint8)
+    f = trk.prepare(img)
+    assert trk.track(f, np.array([[30.0, 30.0]], np.float32), f).points.shape == (1, 2)
+
+
+def test_export_init_cli(tmp_path, capsys):
+    main(["export", "--init", "--out", str(tmp_path / "init.pt")])
+    assert "wrote" in capsys.readouterr().out
+    blob = load_checkpoint(tmp_path / "init.pt")
+    assert blob["config"]["use_fine"] is False
+    assert blob["meta"]["source_checkpoint"].startswith("identity")
