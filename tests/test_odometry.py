@@ -277,6 +277,19 @@ def test_smoother_failure_is_reported_and_recovered(monkeypatch):
     assert ate_rmse(odo.trajectory(), gt) < 0.01 * path_length(gt)
 
 
+def test_short_tracks_before_initialisation_still_get_poses():
+    """Slow sideways motion, 1 px noise, tracks living ~12 frames: the map comes late (from a
+    later reference frame) and is extended backwards so the early frames get real poses."""
+    poses = _motion("move_stop", 80)
+    frames = make_tracks(poses, seed=3, noise_px=1.0, end_prob=0.08, surround=True)
+    odo, results = run(frames)
+    first_map = next(i for i, r in enumerate(results) if r.message.startswith("initialised"))
+    assert first_map > 20
+    est, gt = odo.trajectory(), gt_traj(poses)
+    assert ate_rmse(est, gt) < 0.02 * path_length(gt)
+    assert np.allclose(est.poses[0], np.eye(4), atol=1e-6)  # anchored at the first frame
+
+
 def test_bad_input_raises_value_error():
     odo = Odometry(CAM)
     with pytest.raises(ValueError, match="track_ids"):

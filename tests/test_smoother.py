@@ -31,9 +31,10 @@ def perturb(rng, T, sigma):
     return out
 
 
-def test_smoother_refines_poses_and_keeps_the_scale():
+@pytest.mark.parametrize("backend", ["batch", "isam2"])
+def test_smoother_refines_poses_and_keeps_the_scale(backend):
     rng, pts, poses = scene()
-    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=5))
+    sm = KeyframeSmoother(F, SmootherConfig(lag_keyframes=5, backend=backend))
     obs = [observe(rng, pts, T) for T in poses]
     sm.add_keyframe(0, poses[0], prior=True)
     sm.add_keyframe(1, poses[1], scale_from=0)  # exact first baseline fixes the scale
@@ -136,6 +137,8 @@ def test_memory_stays_bounded_over_many_keyframes():
 def test_bad_arguments():
     with pytest.raises(ValueError, match="focal"):
         KeyframeSmoother(0.0)
+    with pytest.raises(ValueError, match="backend"):
+        KeyframeSmoother(F, SmootherConfig(backend="gn"))
     with pytest.raises(ValueError, match="robust"):
         KeyframeSmoother(F, SmootherConfig(robust="tukey?"))
     sm = KeyframeSmoother(F)

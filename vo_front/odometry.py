@@ -288,7 +288,7 @@ class Odometry:
         pose = ref_pose.copy()
         if flow >= cfg.stationary_flow_px:
             pose[:3, :3] = ref_pose[:3, :3] @ rot.R.T
-        f = self._add_frame(timestamp, pose, None)
+        self._add_frame(timestamp, pose, None)
         self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
         self._pending = self._pending[-cfg.init_max_frames :]
         parallax_deg = np.rad2deg(residual / self.focal)
@@ -334,23 +334,29 @@ class Odometry:
         pts_w = tri.points[good] @ ref_pose[:3, :3].T + ref_pose[:3, 3]
         for tid, X in zip(ref_ids[ia[good]], pts_w, strict=True):
             self._landmarks[int(tid)] = X
-        anchor = self._anchor_to_first_keyframe(ref_index, pose)
-        if anchor is not None:  # keep the first frame of the window where it was
-            pose = anchor @ pose
-            ref_pose = anchor @ ref_pose
-            self._landmarks = {
-                t: anchor[:3, :3] @ X + anchor[:3, 3] for t, X in self._landmarks.items()
-            }
-        f.pose = pose
-        if ref_index == self._keyframes[self._init_kf].frame:
+        # every frame of the window gets a pose: PnP, extending the map backwards in time
+        poses = self._resolve_window({ref_index: ref_pose, index: pose}, ids, nrm, inliers)
+        kf0 = self._keyframes[self._init_kf]
+        if kf0.frame != ref_index and kf0.frame in poses:
+            # keep the window's first frame where it was (identity, or the pose before a loss)
+            anchor = kf0.pose @ _inv(poses[kf0.frame])
+            poses = {i: anchor @ T for i, T in poses.items()}
+            R, t = anchor[:3, :3], anchor[:3, 3]
+            self._landmarks = {tid: R @ X + t for tid, X in self._landmarks.items()}
+        for i, T in poses.items():
+            self._frames[i].pose = T.copy()
+        if ref_index == kf0.frame:
             first = self._init_kf
-            self._keyframes[first].pose = ref_pose.copy()
         else:
-            self._frames[ref_index].pose = ref_pose.copy()
-            first = self._new_keyframe(ref_index, ref_pose, ref_ids, ref_nrm)
-        key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+            first = self._new_keyframe(ref_index, poses[ref_index], ref_ids, ref_nrm)
+        self._keyframes[self._init_kf].pose = self._frames[kf0.frame].pose.copy()
+        self._keyframes[first].pose = poses[ref_index].copy()
+        key = self._new_keyframe(index, poses[index], ids[inliers], nrm[inliers])
+        for i in poses:
+            fr = self._frames[i]
+            if fr.keyframe is None:
+                fr.ref, fr.rel = first, _inv(poses[ref_index]) @ fr.pose
         smsg = self._start_smoother(first, key)
-        self._resolve_pending(first, (ref_index, index))
         self._pending = []
         self._initialized = True
         msg = (
@@ -382,17 +388,6 @@ class Odometry:
                 best = (index, rids, rnrm, ia, ib)
         return best
 
-    def _anchor_to_first_keyframe(self, ref_index: int, pose: np.ndarray) -> np.ndarray | None:
-        """Rigid correction putting the window's first frame back at its pose (e.g. the
-        identity, or the last pose before a loss) when the map was built from a later frame."""
-        kf0 = self._keyframes[self._init_kf]
-        if ref_index == kf0.frame:
-            return None
-        ok, pnp_pose, _ = self._pnp(kf0.ids, kf0.normalized, kf0.pose)
-        if not ok:
-            return None
-        return kf0.pose @ _inv(pnp_pose)
-
     def _restart_init(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         pose = self._last_pose.copy()
         self._add_frame(timestamp, pose, None)
@@ -411,23 +406,64 @@ class Odometry:
             return 1.0, "; new map scale NOT aligned to the previous one (no speed estimate)"
         return float(scale), "; scale aligned to the previous map by its last speed"
 
-    def _resolve_pending(self, first: int, skip: tuple[int, ...]) -> None:
-        """Give the frames seen while initialising a PnP pose against the new landmarks."""
+    def _resolve_window(
+        self, poses: dict[int, np.ndarray], ids: np.ndarray, nrm: np.ndarray, inliers: np.ndarray
+    ) -> dict[int, np.ndarray]:
+        """Poses of the initialisation window's frames by PnP against the new landmarks.
+
+        ``poses`` holds the two frames the map was built from (the current one is ``ids``,
+        ``nrm``). Frames are visited newest first; one whose tracks have too few landmarks gets
+        more, triangulated from the frames already posed (short tracks die before the map
+        exists, so the map is extended backwards in time).
+        """
         kf0 = self._keyframes[self._init_kf]
-        todo = [(kf0.frame, kf0.ids, kf0.normalized)] + self._pending
-        for index, ids, nrm in todo:
-            if index in skip:
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        cur = max(poses)
+        views[cur] = (ids[inliers], nrm[inliers])
+        known = {i: views[i] for i in poses}
+        for j in sorted(views, reverse=True):
+            if j in poses:
                 continue
-            ok, pose, _ = self._pnp(ids, nrm, self._frames[index].pose)
+            vid, vnrm = views[j]
+            ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
             if not ok:
+                self._extend_map(vid, known, poses)
+                ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
+            if ok:
+                poses[j] = T
+                known[j] = views[j]
+        return poses
+
+    def _extend_map(self, ids: np.ndarray, known: dict, poses: dict[int, np.ndarray]) -> None:
+        """Triangulate tracks in ``ids`` without a landmark from the posed frames that saw them."""
+        cfg = self.config
+        todo = {int(i) for i in ids if int(i) not in self._landmarks}
+        if not todo or len(known) < 2:
+            return
+        near = min(known)  # the posed frame closest in time: shares most tracks
+        ids_n, nrm_n = known[near]
+        for far in sorted(known, reverse=True):  # widest baseline first
+            if far == near or not todo:
                 continue
-            f = self._frames[index]
-            f.pose = pose
-            if f.keyframe is not None:  # the window's first keyframe (outside the smoother)
-                self._keyframes[f.keyframe].pose = pose
-            else:
-                f.ref = first
-                f.rel = _inv(self._keyframes[first].pose) @ pose
+            ids_f, nrm_f = known[far]
+            ia, ib = _match(ids_n, ids_f)
+            keep = np.array([int(i) in todo for i in ids_n[ia]], dtype=bool)
+            ia, ib = ia[keep], ib[keep]
+            if len(ia) == 0:
+                continue
+            tri = epipolar.triangulate(
+                _inv(poses[near])[:3],
+                _inv(poses[far])[:3],
+                nrm_n[ia],
+                nrm_f[ib],
+                cfg.triangulation_max_error_px / self.focal,
+                cfg.triangulation_parallax_deg,
+            )
+            for k in np.flatnonzero(tri.valid):
+                tid = int(ids_n[ia[k]])
+                self._landmarks[tid] = tri.points[k]
+                todo.discard(tid)
 
     # ------------------------------------------------------------------ tracking
     def _pnp(self, ids, nrm, guess) -> tuple[bool, np.ndarray, np.ndarray]:
