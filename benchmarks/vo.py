@@ -90,6 +90,37 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def comparison(rows: list[dict], a: str = "transformer", b: str = "klt") -> str:
+    """One line per sequence: tracker ``a`` against ``b`` on the issue's targets."""
+    by = {(r["sequence"], r["tracker"]): r for r in rows if "error" not in r}
+    out = []
+    for seq in dict.fromkeys(r["sequence"] for r in rows):
+        ra, rb = by.get((seq, a)), by.get((seq, b))
+        if ra is None or rb is None:
+            continue
+        ea, eb = ra.get("ate_rmse"), rb.get("ate_rmse")
+        ate = (
+            "ATE n/a"
+            if ea is None or eb is None
+            else (f"ATE {ea:.4f} vs {eb:.4f} ({'<=' if ea <= eb else '>'})")
+        )
+        la, lb = ra["mean_track_length"], rb["mean_track_length"]
+        out.append(
+            f"- {seq}: {ate}; track length {la:.1f} vs {lb:.1f} "
+            f"({'>=' if la >= lb else '<'}); lost frames {ra['lost_frames']} vs {rb['lost_frames']}"
+        )
+    return "\n".join(out)
+
+
+def _weights_meta() -> dict:
+    try:
+        from tracker.registry import create_tracker
+
+        return dict(getattr(create_tracker("transformer"), "meta", {}) or {})
+    except Exception as exc:  # report, do not fail the benchmark over metadata
+        return {"error": str(exc)}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
@@ -137,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
     md = table(rows)
+    cmp = comparison(rows)
     print(md)
+    if cmp:
+        print("\ntransformer vs klt:\n" + cmp)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         meta = {
@@ -146,8 +180,10 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_size": list(args.size),
             "rendered_frames": args.frames,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "transformer_weights": _weights_meta() if "transformer" in trackers else None,
         }
-        args.json.write_text(json.dumps({"meta": meta, "runs": rows, "table": md}, indent=2) + "\n")
+        doc = {"meta": meta, "runs": rows, "table": md, "comparison": cmp}
+        args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return 0
 
 
