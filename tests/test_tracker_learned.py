@@ -106,3 +106,15 @@ def test_detect_mask_distance_spread(tracker):
     det_m = tracker.detect(f, max_points=30, mask=mask)
     assert len(det_m) > 0 and (det_m.points[:, 1] >= 63.5).all()
     assert len(tracker.detect(f, 0)) == 0
+
+
+def test_fine_stage_runs_and_caches_maps():
+    trk = LearnedTracker(use_fine=True)
+    img = textured()
+    a, b = trk.prepare(img), trk.prepare(np.roll(img, 2, axis=1))
+    pts = np.array([[40.0, 40.0], [80.5, 60.25]], np.float32)
+    out = trk.track(a, pts, b)
+    assert a.fine_map is not None and b.fine_map is not None
+    again = trk.track(a, pts, b)
+    np.testing.assert_array_equal(out.points, again.points)
+    assert np.isfinite(out.points).all()

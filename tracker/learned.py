@@ -56,6 +56,7 @@ class LearnedFeatures:
     keypoint_logits: torch.Tensor  # (1, 65, ceil(H/8), ceil(W/8))
     reliability: torch.Tensor  # (1, 1, ceil(H/8), ceil(W/8))
     fine: torch.Tensor  # (1, 24, ceil(H/4), ceil(W/4))
+    fine_map: torch.Tensor | None = None  # the model's fine descriptor map, made on first use
 
 
 def load_tracker_modules(
@@ -125,13 +126,19 @@ class LearnedTracker(Tracker):
             )
 
     # ----------------------------------------------------------------- tracking
+    def _fine_map(self, f: LearnedFeatures) -> torch.Tensor:
+        if f.fine_map is None:  # cached: a video frame is image 2, then image 1
+            f.fine_map = self.model.fine.fine_map(f.fine, F.normalize(f.feats, dim=1))
+        return f.fine_map
+
     @torch.inference_mode()
     def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures):
         p = torch.from_numpy(pts)[None]
         out = self.model.forward_coarse(a.feats, p, b.feats)
         pos = out["coarse"]
         if self.use_fine:
-            pos = self.model.refine(out, a.fine, p, b.fine)
+            maps = (self._fine_map(a), self._fine_map(b))
+            pos = self.model.refine(out, a.fine, p, b.fine, maps=maps)
         return (
             pos[0].numpy().astype(np.float32),
             out["confidence"][0].numpy().astype(np.float32),

@@ -186,15 +186,18 @@ class FineRegressor(nn.Module):
         coarse = F.interpolate(self.proj_coarse(feats), size=fine.shape[-2:], mode="bilinear")
         return (self.proj_fine(fine) + coarse).contiguous(memory_format=torch.channels_last)
 
-    def forward(self, fine1, feats1, points1, fine2, feats2, coarse, query_token) -> torch.Tensor:
-        """Refined positions (B, N, 2) = coarse + soft-argmax offset in [-r, r] px."""
+    def forward(self, map1, points1, map2, coarse, query_token) -> torch.Tensor:
+        """Refined positions (B, N, 2) = coarse + soft-argmax offset in [-r, r] px.
+
+        ``map1`` / ``map2``: the images' `fine_map` outputs.
+        """
         b, n, _ = points1.shape
-        q = sample_map(self.fine_map(fine1, feats1), points1, 4) + self.context(query_token)
+        q = sample_map(map1, points1, 4) + self.context(query_token)
         window = coarse[:, :, None, :] + self.offsets  # (B, N, K, 2)
         k = self.offsets.shape[0]
-        f2 = sample_map(self.fine_map(fine2, feats2), window.reshape(b, n * k, 2), 4)
-        f2 = f2.view(b, n, k, -1)
-        corr = torch.einsum("bnc,bnkc->bnk", F.normalize(q, dim=-1), F.normalize(f2, dim=-1))
+        f2 = sample_map(map2, window.reshape(b, n * k, 2), 4)
+        f2 = F.normalize(f2.contiguous().view(b, n, k, -1), dim=-1)
+        corr = (f2 * F.normalize(q, dim=-1)[:, :, None]).sum(-1)
         weights = torch.softmax(corr / self.log_temperature.exp(), dim=-1)
         return coarse + weights @ self.offsets
 
@@ -252,8 +255,11 @@ class TransformerTracker(nn.Module):
             out["fine"] = self.refine(out, fine1, points1, fine2)
         return out
 
-    def refine(self, out, fine1, points1, fine2, detach: bool = False) -> torch.Tensor:
+    def refine(self, out, fine1, points1, fine2, detach: bool = False, maps=None) -> torch.Tensor:
+        """Fine stage from `forward_coarse`'s output; ``maps`` = cached (map1, map2) or None."""
         coarse, token = out["coarse"], out["query_token"]
         if detach:
             coarse, token = coarse.detach(), token.detach()
-        return self.fine(fine1, out["f1n"], points1, fine2, out["f2n"], coarse, token)
+        if maps is None:
+            maps = (self.fine.fine_map(fine1, out["f1n"]), self.fine.fine_map(fine2, out["f2n"]))
+        return self.fine(maps[0], points1, maps[1], coarse, token)
