@@ -108,6 +108,22 @@ def test_rrd_readable_without_close(tmp_path):
     log.close()
 
 
+def test_pad_tails_keeps_the_drawn_line():
+    from vo_front.rerun_log import _pad_tails
+
+    tails = [
+        np.array([[0, 0], [1, 1], [2, 2]], np.float32),
+        np.array([[5, 5]], np.float32),
+        np.array([[7, 7], [8, 9]], np.float32),
+    ]
+    out = _pad_tails(tails, length=2)
+    assert out.shape == (2, 2, 2)  # single-point tails dropped, tails cut to 2 points
+    np.testing.assert_array_equal(out[0], [[1, 1], [2, 2]])
+    out = _pad_tails(tails, length=8)
+    np.testing.assert_array_equal(out[1], [[7, 7], [7, 7], [8, 9]])  # padded with its start
+    assert _pad_tails([], 8).shape == (0, 2, 2)
+
+
 def test_image_is_jpeg_compressed(tmp_path):
     cam = PinholeCamera(320, 240, 200.0, 200.0, 159.5, 119.5)
     res = _result(0)

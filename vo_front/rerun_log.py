@@ -66,6 +66,23 @@ class RerunConfig:
     flush_every: int = 10  # frames
 
 
+def _pad_tails(tails: list[np.ndarray], length: int) -> np.ndarray:
+    """(K, L, 2) array of the tails with >= 2 points, each front-padded with its oldest point.
+
+    Equal-length strips take rerun's fast numpy path (a list of ragged arrays is converted
+    strip by strip, ~20 ms for 500 tracks); repeated points do not change the drawing.
+    """
+    tails = [t[-length:] for t in tails if len(t) >= 2]
+    if not tails:
+        return np.zeros((0, 2, 2), np.float32)
+    n = max(len(t) for t in tails)
+    out = np.empty((len(tails), n, 2), np.float32)
+    for i, t in enumerate(tails):
+        out[i, n - len(t) :] = t
+        out[i, : n - len(t)] = t[0]
+    return out
+
+
 class RerunLogger:
     """Writes FrameResults into ``path`` (.rrd) through its own `rr.RecordingStream`."""
 
@@ -149,7 +166,7 @@ class RerunLogger:
             "world/camera/image/ended",
             rr.Points2D(ended.pixels, colors=ecol.reshape(-1, 3), radii=cfg.point_radius * 1.5),
         )
-        tails = [t[-cfg.tail_length :] for t in result.tails if len(t) >= 2]
+        tails = _pad_tails(result.tails, cfg.tail_length)
         rec.log("world/camera/image/tails", rr.LineStrips2D(tails, colors=[_TRACKED], radii=0.5))
 
         if result.pose is not None and np.isfinite(result.pose).all():
