@@ -3,7 +3,7 @@
 Two views of a random room of textured planes and boxes along a camera path: real
 parallax and true depth occlusions. Positions and visibility come from the renderer's
 exact ``pair.tracks``; points near a depth discontinuity (in either view) or the image
-border are left out as ambiguous. Room textures: photos of the split's folders (two scenes
+border are left out as ambiguous. Room textures: photos of all the split's folders (two scenes
 in three) or procedural ones; procedural only when no photo data is found and no
 ``data_root`` was given. ``pairs_per_scene`` neighbouring samples share one room.
 """
@@ -67,9 +67,7 @@ class RenderedMaker:
         cfg = self.config
         render_seed = self.base + key + attempt * (1 << 45)
         scene_seed = render_seed // PAIRS_PER_SCENE
-        textures = None
-        if self.folders and scene_seed % 3:
-            textures = self.folders[scene_seed % len(self.folders)]
+        textures = tuple(self.folders) if self.folders and scene_seed % 3 else None
         pair = self._render(
             render_seed, cfg.width, cfg.height, textures=textures, pairs_per_scene=PAIRS_PER_SCENE
         )
