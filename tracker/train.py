@@ -3,6 +3,7 @@
     python -m tracker.train --stage all --steps 3000 --out runs/train [--resume runs/train/last.pt]
     python -m tracker.train export runs/train/best.pt --out tracker/weights/tracker.pt
     python -m tracker.train export --init --out tracker/weights/tracker.pt   # untrained model
+    python -m tracker.train eval tracker/weights/tracker.pt --pairs 96        # val metrics
 
 Curriculum (the paper's; ``all`` runs the four stages in order, split by STAGE_SHARES):
   primitives  synthetic primitives pairs, visible points only: soft-target CE + position loss
@@ -180,12 +181,15 @@ def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor):
 
 
 @torch.no_grad()
-def validate(model: TransformerTracker, val: list[dict], radius_px=(6.0, 3.0, 1.0)) -> dict:
+def validate(
+    model: TransformerTracker, val: list[dict], radius_px=(6.0, 3.0, 1.0), min_confidence=0.0
+) -> dict:
     """Accuracy within 6/3/1 px of visible points (coarse and fine), OCL recall / false rate.
 
     A visible point counts as correct when it is not rejected as OCL and lies within the
     radius; accuracy = correct / visible points. ``prec6`` = correct / points predicted
-    visible (the benchmark's accuracy); ``ocl_recall`` = occluded points called OCL.
+    visible (the benchmark's accuracy); ``ocl_recall`` = occluded points rejected (OCL,
+    or 3x3 mass below ``min_confidence`` when given, as `LearnedTracker` does).
     """
     model.eval()
     sums: dict[str, float] = {}
@@ -193,7 +197,7 @@ def validate(model: TransformerTracker, val: list[dict], radius_px=(6.0, 3.0, 1.
         out = model.forward_coarse(item["feats1"], item["points1"], item["feats2"])
         fine = model.refine(out, item["fine1"], item["points1"], item["fine2"])
         vis, occ = item["visible"], ~item["visible"]
-        kept = ~out["is_ocl"]
+        kept = ~out["is_ocl"] & (out["confidence"] >= min_confidence)
         gt = torch.nan_to_num(item["points2"])
         for name, pos in (("coarse", out["coarse"]), ("fine", fine)):
             err = (pos - gt).norm(dim=-1)
@@ -555,8 +559,43 @@ def export(
     return out
 
 
+def evaluate(ckpt: str, pairs: int, size: tuple[int, int], points: int, thresholds) -> list:
+    """Validation metrics of a training or shipped checkpoint on bsds_val pairs."""
+    from tracker.learned import load_tracker_modules
+
+    blob = load_checkpoint(ckpt)
+    if blob.get("backbone") is not None:
+        backbone, model, _ = load_tracker_modules(ckpt)
+    else:
+        backbone = load_backbone(None)
+        model = TransformerTracker(blob["config"].get("model", {}))
+        load_state(model, blob["model"], ckpt, "model")
+    cfg = TrainConfig(height=size[0], width=size[1], points=points, val_pairs=pairs)
+    val = build_val(backbone, cfg)
+    rows = []
+    with torch.no_grad():
+        for t in thresholds:
+            rows.append({"min_confidence": t, **validate(model.eval(), val, min_confidence=t)})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "eval":
+        p = argparse.ArgumentParser(prog="python -m tracker.train eval")
+        p.add_argument("ckpt")
+        p.add_argument("--pairs", type=int, default=96)
+        p.add_argument("--size", type=int, nargs=2, default=(256, 256), metavar=("H", "W"))
+        p.add_argument("--points", type=int, default=256)
+        p.add_argument("--thresholds", type=float, nargs="+", default=[0.0])
+        p.add_argument("--json", type=Path, default=None)
+        a = p.parse_args(argv[1:])
+        rows = evaluate(a.ckpt, a.pairs, tuple(a.size), a.points, a.thresholds)
+        for r in rows:
+            print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}))
+        if a.json:
+            a.json.write_text(json.dumps(rows, indent=2))
+        return
     if argv and argv[0] == "export":
         p = argparse.ArgumentParser(prog="python -m tracker.train export")
         p.add_argument("ckpt", nargs="?", help="training checkpoint (omit with --init)")
