@@ -100,6 +100,40 @@ def test_interrupted_run_leaves_valid_outputs(sequence, tmp_path, monkeypatch, s
     assert "/world/camera/image/tracks" in _entities(out / "recording.rrd")
 
 
+def test_sigterm_in_a_real_process_leaves_valid_outputs(sequence, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        str(ROOT / "examples" / "run_sequence.py"),
+        str(sequence),
+        "--tracker",
+        "klt",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    csv = out / "tracks.csv"
+    while time.monotonic() < deadline and proc.poll() is None:
+        if csv.exists() and csv.stat().st_size > 2000:  # a few frames written
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=60)[1]
+    m = json.loads((out / "metrics.json").read_text())
+    traj = read_tum(out / "trajectory.txt")
+    if proc.returncode == 0:  # finished before the signal arrived: outputs complete
+        assert m["partial"] is False and len(traj) == 24
+    else:
+        assert proc.returncode == 130 and "interrupted" in err
+        assert m["partial"] is True and len(traj) == m["poses"] == m["frames"] >= 1
+    assert "/world/camera/image/tracks" in _entities(out / "recording.rrd")
+
+
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert cli.main([str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence as _Seq
 from pathlib import Path
@@ -190,6 +192,7 @@ def run(args: argparse.Namespace) -> dict:
     completed = False
     try:
         for i in range(n):
+            _STOP.check()  # a Ctrl-C / SIGTERM since the last frame: stop here
             try:
                 frame = seq[i]
             except VoFrontError as exc:  # unreadable / missing frame: note it, go on
@@ -261,11 +264,47 @@ def _print_summary(m: dict) -> None:
     print(f"vo-front: outputs in {m['out']}", file=sys.stderr)
 
 
+class _StopRequest:
+    """SIGINT / SIGTERM handler that stops the run between frames, so every output file
+    holds the same frames; a second signal interrupts at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _StopRequest:
+        self.requested = False
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    self._previous[sig] = signal.signal(sig, self._handle)
+                except (ValueError, OSError):  # not allowed here (embedded interpreter)
+                    pass
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+_STOP = _StopRequest()
+
+
 def main(argv: _Seq[str] | None = None) -> int:
     """Console entry point; returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
-        metrics = run(args)
+        with _STOP:
+            metrics = run(args)
     except (VoFrontError, TrackerError) as exc:
         print(f"vo-front: error: {exc}", file=sys.stderr)
         return 2
