@@ -266,6 +266,18 @@ def test_bad_settings_raise_clear_errors(tmp_path):
         SyntheticScene.build(textures=tmp_path / "empty", **SMALL)
 
 
+def test_bad_arrays_raise_clear_errors(empty_room):
+    pose = _pose([1.9, 0.0, 0.0])
+    with pytest.raises(SyntheticConfigError, match="points must have shape"):
+        empty_room.gt_tracks(np.zeros((4, 3)), pose, pose)
+    with pytest.raises(SyntheticConfigError, match="4x4"):
+        empty_room.render(np.eye(3))
+    with pytest.raises(SyntheticConfigError, match="depth2"):
+        gt_tracks(np.zeros((2, 2)), np.ones((H, W)), pose, pose, empty_room.K, np.ones((4, 4)))
+    with pytest.raises(SyntheticConfigError, match="width"):
+        SyntheticScene.build(width=0)
+
+
 def test_cli_renders_and_reports(tmp_path, capsys):
     assert (
         cli_main(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,7 @@ PROFILES: dict[str, tuple[float, float, float, str]] = {
 
 
 class SyntheticConfigError(VoFrontError, ValueError):
-    """A synthetic-sequence setting is out of range (names the setting and the fix)."""
+    """A renderer setting or argument is invalid (names it and the fix)."""
 
 
 @dataclass
@@ -63,23 +64,23 @@ class SyntheticConfig:
             raise bad("profile", self.profile, f"use one of {sorted(PROFILES)}")
         for name in ("frames", "width", "height"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
                 raise bad(name, v, "must be a positive integer")
         if self.width < 16 or self.height < 16:
             raise bad("width/height", (self.width, self.height), "use at least 16x16 pixels")
         for name in ("fps", "texel_size"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
                 raise bad(name, v, "must be a positive number")
         for name in ("speed", "rotation_rate", "exposure_variation", "focal"):
             v = getattr(self, name)
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if v is not None and not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
                 raise bad(name, v, "must be a non-negative number or None (profile default)")
         if self.focal is not None and self.focal <= 0:
             raise bad("focal", self.focal, "must be positive")
         if not (0 <= self.noise_sigma < 64):
             raise bad("noise_sigma", self.noise_sigma, "use 0 (off) to ~10 grey levels")
-        if isinstance(self.motion_blur, bool) or not isinstance(self.motion_blur, int):
+        if isinstance(self.motion_blur, bool) or not isinstance(self.motion_blur, numbers.Integral):
             raise bad("motion_blur", self.motion_blur, "number of sub-frames, an integer")
         if not (0 <= self.motion_blur <= 32):
             raise bad("motion_blur", self.motion_blur, "use 0 (off) to 32 sub-frames")

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vo_front.synthetic.config import PROFILES
+from vo_front.synthetic.config import PROFILES, SyntheticConfigError
 from vo_front.synthetic.photometric import apply_photometric
 from vo_front.synthetic.scene import SyntheticScene
 from vo_front.synthetic.textures import TextureSource
@@ -87,9 +87,9 @@ def render_pair(
         w = np.array([PAIR_PROFILES[n] for n in names])
         profile = names[int(rng.choice(len(names), p=w / w.sum()))]
     elif profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; use one of {sorted(PROFILES)}")
+        raise SyntheticConfigError(f"unknown profile {profile!r}; use one of {sorted(PROFILES)}")
     if max_gap < 1:
-        raise ValueError(f"max_gap must be >= 1 frame, got {max_gap}")
+        raise SyntheticConfigError(f"max_gap must be >= 1 frame, got {max_gap}")
     if textures is None:
         tex = None
     elif isinstance(textures, (str, Path)):

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from geometry.camera import PinholeCamera
-from vo_front.synthetic.config import SyntheticConfig
+from vo_front.synthetic.checks import as_points, as_pose
+from vo_front.synthetic.config import SyntheticConfig, SyntheticConfigError
 from vo_front.synthetic.raster import NEAR, PlaneSet, RenderBuffers, raycast, render_planes
 from vo_front.synthetic.textures import (
     TextureSource,
@@ -163,6 +164,15 @@ class SyntheticScene:
     ) -> SyntheticScene:
         """Random layout and textures for ``seed``: procedural, or photos when ``textures``
         is a folder (or a list of folders)."""
+        SyntheticConfig(
+            seed=seed,
+            width=width,
+            height=height,
+            focal=focal,
+            textures=textures,
+            num_boxes=num_boxes,
+            texel_size=texel_size,
+        ).validate()
         rng = np.random.default_rng([int(seed), 11])
         tex_rng = np.random.default_rng([int(seed), 12])
         boxes = _layout(rng, num_boxes)
@@ -221,13 +231,13 @@ class SyntheticScene:
 
     def depth_at(self, pose: np.ndarray, pixels: np.ndarray) -> np.ndarray:
         """Exact z-depth (N,) of the visible surface at sub-pixel ``pixels`` (N, 2)."""
-        return raycast(self.planes, self.K, _pose(pose), pixels)[0]
+        return raycast(self.planes, self.K, _pose(pose), as_points(pixels, 2, "pixels"))[0]
 
     # --- geometry ---------------------------------------------------------------------
     def project(self, pose: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) -> pixels (N, 2) and camera z (N,) (pixels NaN where z <= 0)."""
         T = _pose(pose)
-        pw = np.asarray(points_world, np.float64).reshape(-1, 3)
+        pw = as_points(points_world, 3, "points_world")
         pc = (pw - T[:3, 3]) @ T[:3, :3]
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -238,8 +248,10 @@ class SyntheticScene:
     def backproject(self, pose: np.ndarray, pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) with z-depths (N,) -> world points (N, 3)."""
         T = _pose(pose)
-        uv = np.asarray(pixels, np.float64).reshape(-1, 2)
+        uv = as_points(pixels, 2, "pixels")
         d = np.asarray(depth, np.float64).reshape(-1)
+        if d.shape != (len(uv),):
+            raise SyntheticConfigError(f"depth must have shape ({len(uv)},), got {d.shape}")
         rays = np.concatenate([uv, np.ones((len(uv), 1))], 1) @ np.linalg.inv(self.K).T
         return (rays * d[:, None]) @ T[:3, :3].T + T[:3, 3]
 
@@ -252,7 +264,7 @@ class SyntheticScene:
         span [-0.5, W - 0.5)), in front of the near plane, and the surface ray-cast
         through its projection is the point itself (depth within ``rel_tol``).
         """
-        pts = np.asarray(points, np.float64).reshape(-1, 2)
+        pts = as_points(points, 2, "points")
         d1 = self.depth_at(pose1, pts)
         ok1 = np.isfinite(d1)
         Xw = self.backproject(pose1, pts, np.where(ok1, d1, 1.0))
@@ -269,7 +281,4 @@ class SyntheticScene:
 
 
 def _pose(pose: np.ndarray) -> np.ndarray:
-    T = np.asarray(pose, np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ValueError(f"pose must be a finite 4x4 world_T_camera matrix, got shape {T.shape}")
-    return T
+    return as_pose(pose)

@@ -24,6 +24,8 @@ import yaml
 from geometry.camera import camera_from_dict
 from geometry.trajectory import read_tum
 from vo_front.errors import CalibrationError, GroundTruthError, SequenceError
+from vo_front.synthetic.checks import as_points, as_pose
+from vo_front.synthetic.config import SyntheticConfigError
 
 __all__ = ["DEPTH_SCALE", "SequenceGroundTruth", "gt_tracks", "load_depth", "sample_depth"]
 
@@ -48,7 +50,7 @@ def sample_depth(depth: np.ndarray, points: np.ndarray, max_ratio: float = 1.02)
     """z-depth at sub-pixel ``points`` (N, 2): bilinear in 1/z where the 4 neighbours agree
     (max/min <= ``max_ratio``), nearest pixel otherwise; inf outside the image."""
     h, w = depth.shape
-    p = np.asarray(points, np.float64).reshape(-1, 2)
+    p = as_points(points, 2, "points")
     out = np.full(len(p), np.inf)
     ok = np.all(np.isfinite(p), 1)
     ok &= (p[:, 0] >= -0.5) & (p[:, 0] < w - 0.5) & (p[:, 1] >= -0.5) & (p[:, 1] < h - 0.5)
@@ -90,14 +92,20 @@ def gt_tracks(
     ``depth2`` only the image bounds and the near plane decide visibility.
     Points with no depth in view 1 get position (-1, -1) and visible False.
     """
-    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    pts = as_points(points, 2, "points")
+    for name, d in (("depth1", depth1), ("depth2", depth2)):
+        if d is not None and (np.ndim(d) != 2 or np.shape(d) != np.shape(depth1)):
+            raise SyntheticConfigError(
+                f"{name} must be an (H, W) depth map like depth1, got shape {np.shape(d)}"
+            )
+    pose1, pose2 = as_pose(pose1, "pose1"), as_pose(pose2, "pose2")
     h, w = depth1.shape
     z1 = sample_depth(depth1, pts)
     has = np.isfinite(z1)
     Kinv = np.linalg.inv(K)
     rays = np.concatenate([pts, np.ones((len(pts), 1))], 1) @ Kinv.T
     Xc1 = rays * np.where(has, z1, 1.0)[:, None]
-    T21 = np.linalg.inv(np.asarray(pose2, np.float64)) @ np.asarray(pose1, np.float64)
+    T21 = np.linalg.inv(pose2) @ pose1
     Xc2 = Xc1 @ T21[:3, :3].T + T21[:3, 3]
     z2 = Xc2[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -181,7 +189,7 @@ class SequenceGroundTruth:
     def depth(self, i: int) -> np.ndarray:
         """(H, W) float32 z-depth of frame ``i`` in metres."""
         if not 0 <= i < len(self):
-            raise IndexError(f"frame {i} out of range 0..{len(self) - 1}")
+            raise IndexError(f"frame {i} is out of range 0..{len(self) - 1} of {self.path}")
         return self._load(i)
 
     def gt_tracks(

@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from geometry.so3 import make_pose
-from vo_front.synthetic.config import PROFILES, SyntheticConfig
+from vo_front.synthetic.config import PROFILES, SyntheticConfig, SyntheticConfigError
 
 __all__ = ["CameraPath", "camera_path", "path_stats", "rotation_ypr"]
 
@@ -115,7 +115,9 @@ class CameraPath:
         self, profile: str, seed: int, speed: float, rotation_rate: float, duration: float = 60.0
     ) -> None:
         if profile not in PROFILES:
-            raise ValueError(f"unknown profile {profile!r}; use one of {sorted(PROFILES)}")
+            raise SyntheticConfigError(
+                f"unknown profile {profile!r}; use one of {sorted(PROFILES)}"
+            )
         self.profile = profile
         self.speed = float(speed)
         self.rotation_rate = float(rotation_rate)
