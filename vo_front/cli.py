@@ -8,7 +8,9 @@ synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses i
 Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM),
 ``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``) and ``metrics.json``.
 Every file is written as the run goes, so a run stopped early (Ctrl-C, an error) leaves
-valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``.
+valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``. Ctrl-C
+or SIGTERM stops after the current frame, so all files hold the same frames; a second
+one stops at once.
 
 Exit status: 0 done, 2 bad input (one ``vo-front: error: ...`` line, no traceback),
 130 interrupted.
