@@ -20,8 +20,8 @@ from vo_front.synthetic.raster import NEAR, PlaneSet, RenderBuffers, raycast, re
 from vo_front.synthetic.textures import (
     TextureSource,
     find_photos,
-    load_photo,
     mip_pyramid,
+    photo_collage,
     procedural_texture,
 )
 
@@ -138,6 +138,10 @@ def _layout(rng: np.random.Generator, num_boxes: int) -> list[Box]:
     return boxes
 
 
+def _photo_grid(width_m: float, height_m: float, photo_m: float = 1.4) -> tuple[int, int]:
+    return max(1, int(np.ceil(width_m / photo_m))), max(1, int(np.ceil(height_m / photo_m)))
+
+
 def _tex_size(metres: float, texel: float) -> int:
     return int(np.clip(round(metres / texel / 8) * 8, 16, _MAX_TEX))
 
@@ -180,14 +184,18 @@ class SyntheticScene:
         for b in boxes:
             quads += _box_quads(b)
         photos = find_photos(textures) if textures is not None else None
-        if photos is not None:
-            choice = tex_rng.choice(len(photos), len(quads), replace=len(photos) < len(quads))
+        if photos is not None:  # a photo covers at most ~1.4 m: big quads get a grid of photos
+            grids = [_photo_grid(np.linalg.norm(q[1]), np.linalg.norm(q[2])) for q in quads]
+            need = sum(nx * ny for nx, ny in grids)
+            choice = iter(tex_rng.choice(len(photos), need, replace=len(photos) < need))
         texs = []
         for k, (_, u, v, _kind) in enumerate(quads):
             tw = _tex_size(np.linalg.norm(u), texel_size)
             th = _tex_size(np.linalg.norm(v), texel_size)
             if photos is not None:
-                tex = load_photo(photos[int(choice[k])], tex_rng, tw, th)
+                nx, ny = grids[k]
+                paths = [photos[int(next(choice))] for _ in range(nx * ny)]
+                tex = photo_collage(paths, tex_rng, tw, th, nx, ny)
             else:
                 tex = procedural_texture(tex_rng, tw, th)
             n = np.cross(v, u)

@@ -22,6 +22,7 @@ __all__ = [
     "find_photos",
     "load_photo",
     "mip_pyramid",
+    "photo_collage",
     "procedural_texture",
 ]
 
@@ -159,6 +160,22 @@ def load_photo(path: Path, rng: np.random.Generator, width: int, height: int) ->
         crop = crop[:, ::-1]
     interp = cv2.INTER_AREA if cw2 > width else cv2.INTER_CUBIC
     return cv2.resize(np.ascontiguousarray(crop), (width, height), interpolation=interp)
+
+
+def photo_collage(
+    paths: list[Path], rng: np.random.Generator, width: int, height: int, nx: int, ny: int
+) -> np.ndarray:
+    """An (height, width) BGR texture tiled with nx x ny photos (random crops, see load_photo)."""
+    out = np.empty((height, width, 3), np.uint8)
+    xs = np.linspace(0, width, nx + 1).round().astype(int)
+    ys = np.linspace(0, height, ny + 1).round().astype(int)
+    k = 0
+    for j in range(ny):
+        for i in range(nx):
+            w, h = xs[i + 1] - xs[i], ys[j + 1] - ys[j]
+            out[ys[j] : ys[j + 1], xs[i] : xs[i + 1]] = load_photo(paths[k], rng, w, h)
+            k += 1
+    return out
 
 
 def mip_pyramid(texture: np.ndarray, levels: int = _MIP_LEVELS) -> list[np.ndarray]:
