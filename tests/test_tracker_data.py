@@ -268,3 +268,13 @@ def test_rendered_pairs_follow_the_renderer() -> None:
     assert np.median(errors) < 12.0
     assert len(errors) == 6
     np.testing.assert_array_equal(ds.sample_numpy(3)["points1"], ds.sample_numpy(3)["points1"])
+
+
+def test_preview_cli_writes_png(tmp_path: Path) -> None:
+    from tracker.data.__main__ import main
+
+    out = tmp_path / "pairs.png"
+    main(["--kind", "primitives", "--count", "2", "--size", "64", "96", "--points", "16",
+          "--out", str(out)])  # fmt: skip
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape == (128, 192, 3)
