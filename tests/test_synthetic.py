@@ -87,6 +87,18 @@ def test_z_buffer_agrees_with_exact_ray_casting(scene):
         assert np.allclose(buf.depth.reshape(-1), depth, rtol=1e-5)
 
 
+def test_antialiasing_keeps_exact_depth(scene):
+    pose = CameraPath("occlusion", 1, 0.4, 15).poses(np.array([2.0]))[0]
+    plain = scene.render_buffers(pose)
+    smooth = scene.render_buffers(pose, antialias=2)
+    assert np.array_equal(plain.inv_depth, smooth.inv_depth)
+    assert np.array_equal(plain.plane_id, smooth.plane_id)
+    diff = np.abs(plain.image.astype(int) - smooth.image.astype(int))
+    assert 0 < diff.mean() < 12  # the same picture, filtered
+    with pytest.raises(SyntheticConfigError, match="antialias"):
+        scene.render(pose, antialias=9)
+
+
 def test_points_on_box_faces_reproject_onto_their_gt_tracks(scene, sequence):
     """3-D points sampled on the surfaces, projected with the GT poses, land on the GT
     tracks (in memory and from the files on disk) to < 0.05 px."""

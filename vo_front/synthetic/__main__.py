@@ -71,6 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=d.texel_size,
         help=f"texture resolution, metres per texel (default {d.texel_size:g})",
     )
+    p.add_argument(
+        "--antialias",
+        type=int,
+        default=d.antialias,
+        help="supersampling factor 1-4 for anti-aliased edges (default 1 = off)",
+    )
     p.add_argument("--no-depth", action="store_true", help="do not write depth maps")
     return p
 
@@ -91,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         exposure_variation=args.exposure,
         motion_blur=args.motion_blur,
         texel_size=args.texel_size,
+        antialias=args.antialias,
         write_depth=not args.no_depth,
     )
     try:

@@ -49,6 +49,7 @@ class SyntheticConfig:
     exposure_variation: float | None = None  # amplitude of log exposure gain
     motion_blur: int = 0  # sub-frame renders averaged per frame; 0 or 1 = off
     shutter: float = 0.5  # exposure time as a fraction of the frame period (motion blur)
+    antialias: int = 1  # supersampling factor for the image (1 = off; 2 costs ~4.5x)
     num_boxes: int = 5  # boxes standing along the walls (plus one in the centre)
     texel_size: float = 0.005  # metres per texture pixel
     write_depth: bool = True  # depth/<ts>.png (uint16, metres * 5000) + depth.txt
@@ -84,6 +85,9 @@ class SyntheticConfig:
             raise bad("motion_blur", self.motion_blur, "number of sub-frames, an integer")
         if not (0 <= self.motion_blur <= 32):
             raise bad("motion_blur", self.motion_blur, "use 0 (off) to 32 sub-frames")
+        aa = self.antialias
+        if isinstance(aa, bool) or not isinstance(aa, numbers.Integral) or not 1 <= aa <= 4:
+            raise bad("antialias", aa, "supersampling factor, an integer 1 (off) to 4")
         if not (0 < self.shutter <= 1):
             raise bad("shutter", self.shutter, "fraction of the frame period in (0, 1]")
         if not (0 <= self.num_boxes <= 12):

@@ -72,6 +72,7 @@ def render_pair(
     pairs_per_scene: int = 32,
     num_boxes: int = 5,
     texel_size: float = 0.005,
+    antialias: int = 1,
 ) -> RenderedPair:
     """Render a random pair for ``seed`` (deterministic).
 
@@ -104,7 +105,7 @@ def render_pair(
     t1 = rng.uniform(0, 30.0)
     gap = int(rng.integers(1, max_gap + 1))
     pose1, pose2 = path.poses(np.array([t1, t1 + gap / 30.0]))
-    b1, b2 = scene.render_buffers(pose1), scene.render_buffers(pose2)
+    b1, b2 = scene.render_buffers(pose1, antialias), scene.render_buffers(pose2, antialias)
     g2 = float(np.exp(rng.uniform(-exposure_jitter, exposure_jitter)))
     im1 = apply_photometric(b1.image, 1.0, noise_sigma, rng)
     im2 = apply_photometric(b2.image, g2, noise_sigma, rng)

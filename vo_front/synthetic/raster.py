@@ -140,8 +140,12 @@ def render_planes(
     width: int,
     height: int,
     near: float = NEAR,
+    draw_image: bool = True,
 ) -> RenderBuffers:
-    """Render the quads seen from ``world_T_cam`` (4x4, camera x right y down z forward)."""
+    """Render the quads seen from ``world_T_cam`` (4x4, camera x right y down z forward).
+
+    ``draw_image=False`` fills only the depth and quad-index buffers (no texture warps).
+    """
     image = np.zeros((height, width, 3), np.uint8)
     zbuf = np.zeros((height, width), np.float32)
     pid = np.full((height, width), -1, np.int16)
@@ -182,6 +186,20 @@ def render_planes(
         bx0, by0, bw, bh = x0 + c0, y0 + r0, c1 - c0, r1 - r0
         Q = Q @ np.array([[1.0, 0, c0], [0, 1.0, r0], [0, 0, 1.0]])
         xl, xr = xl[r0:r1] - c0, xr[r0:r1] - c0
+        zv = zbuf[by0 : by0 + bh, bx0 : bx0 + bw]
+        xs = np.arange(bw, dtype=np.float32)
+        ys = np.arange(bh, dtype=np.float32)
+        q2 = (
+            np.float32(Q[2, 0]) * xs[None, :]
+            + (np.float32(Q[2, 1]) * ys + np.float32(Q[2, 2]))[:, None]
+        )
+        mask = q2 > zv
+        mask &= xs[None, :] >= xl.astype(np.float32)[:, None]
+        mask &= xs[None, :] <= xr.astype(np.float32)[:, None]
+        np.copyto(zv, q2, where=mask)
+        np.copyto(pid[by0 : by0 + bh, bx0 : bx0 + bw], np.int16(i), where=mask)
+        if not draw_image:
+            continue
         # mip level from the least minified vertex
         texels_per_px = planes.texels_per_metre[i] * poly[:, 2].min() / min(fx, fy)
         pyr = planes.textures[i]
@@ -196,19 +214,7 @@ def render_planes(
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_REPLICATE,
         )
-        xs = np.arange(bw, dtype=np.float32)
-        ys = np.arange(bh, dtype=np.float32)
-        q2 = (
-            np.float32(Q[2, 0]) * xs[None, :]
-            + (np.float32(Q[2, 1]) * ys + np.float32(Q[2, 2]))[:, None]
-        )
-        zv = zbuf[by0 : by0 + bh, bx0 : bx0 + bw]
-        mask = q2 > zv
-        mask &= xs[None, :] >= xl.astype(np.float32)[:, None]
-        mask &= xs[None, :] <= xr.astype(np.float32)[:, None]
-        np.copyto(zv, q2, where=mask)
         np.copyto(image[by0 : by0 + bh, bx0 : bx0 + bw], warped, where=mask[:, :, None])
-        np.copyto(pid[by0 : by0 + bh, bx0 : bx0 + bw], np.int16(i), where=mask)
     return RenderBuffers(image, zbuf, pid)
 
 

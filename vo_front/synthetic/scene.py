@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from geometry.camera import PinholeCamera
@@ -228,13 +229,31 @@ class SyntheticScene:
         return self.camera.width, self.camera.height
 
     # --- rendering --------------------------------------------------------------------
-    def render_buffers(self, pose: np.ndarray) -> RenderBuffers:
-        """Image, inverse depth and quad-index buffers for ``pose`` (world_T_camera)."""
-        return render_planes(self.planes, self.K, _pose(pose), *self.size)
+    def render_buffers(self, pose: np.ndarray, antialias: int = 1) -> RenderBuffers:
+        """Image, inverse depth and quad-index buffers for ``pose`` (world_T_camera).
 
-    def render(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ``antialias=s > 1`` renders the image at s times the size and box-filters it
+        down (anti-aliased edges, ~s^2 + 0.5 times the cost); depth and quad index
+        stay exact at the pixel centres.
+        """
+        T = _pose(pose)
+        w, h = self.size
+        if antialias == 1:
+            return render_planes(self.planes, self.K, T, w, h)
+        if not (isinstance(antialias, int) and 1 <= antialias <= 4):
+            raise SyntheticConfigError(f"antialias must be 1..4 (supersampling), got {antialias!r}")
+        s = antialias
+        Ks = self.K.copy()
+        Ks[:2, :2] *= s
+        Ks[:2, 2] = (Ks[:2, 2] + 0.5) * s - 0.5  # pixel centres of the big image
+        big = render_planes(self.planes, Ks, T, w * s, h * s).image
+        exact = render_planes(self.planes, self.K, T, w, h, draw_image=False)
+        exact.image = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+        return exact
+
+    def render(self, pose: np.ndarray, antialias: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """(image BGR uint8 (H, W, 3), depth float32 (H, W) z in metres) for ``pose``."""
-        buf = self.render_buffers(pose)
+        buf = self.render_buffers(pose, antialias)
         return buf.image, buf.depth
 
     def depth_at(self, pose: np.ndarray, pixels: np.ndarray) -> np.ndarray:

@@ -82,13 +82,13 @@ def render_frame(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(image uint8 BGR, depth float32, pose) of the frame at time ``t``."""
     pose = path_poses(np.array([t]))[0]
-    buf = scene.render_buffers(pose)
+    buf = scene.render_buffers(pose, config.antialias)
     n = config.motion_blur
     if n > 1:
         dt = config.shutter / config.fps
         offsets = (np.arange(n) / (n - 1) - 0.5) * dt
         subs = path_poses(t + offsets)
-        img = average_frames([scene.render_buffers(p).image for p in subs])
+        img = average_frames([scene.render_buffers(p, config.antialias).image for p in subs])
     else:
         img = buf.image
     out = apply_photometric(img, gain, config.noise_sigma, rng)
