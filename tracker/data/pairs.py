@@ -54,11 +54,14 @@ class HomographyMaker:
         self, rng: np.random.Generator, key: int = 0, attempt: int = 0
     ) -> NumpySample | None:
         cfg = self.config
-        photo = self.photos[int(rng.integers(len(self.photos)))]
+        n = len(self.photos)
+        index = int(rng.integers(n))
+        photo = self.photos[index]
         level = self.levels[int(rng.integers(len(self.levels)))]
         occluder = None
         if cfg.include_occluded and rng.random() < cfg.occluder_probability:
-            occluder = self.photos[int(rng.integers(len(self.photos)))]
+            other = (index + 1 + int(rng.integers(n - 1))) % n if n > 1 else index
+            occluder = self.photos[other]  # another photo than image 1's where possible
         pair = homography_pair(
             rng,
             photo,
