@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from baselines import METHODS, Method, MethodUnavailable, build_method  # noqa: E402
+from baselines import EXTRA_METHODS, METHODS, Method, MethodUnavailable, build_method  # noqa: E402
 
 from tracker.data.homography import (  # noqa: E402
     LEVELS,
@@ -335,7 +335,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--methods",
         default=",".join(DEFAULT_METHODS),
-        help=f"comma-separated, from {', '.join(METHODS)}",
+        help=f"comma-separated, from {', '.join(METHODS + EXTRA_METHODS)}",
     )
     ap.add_argument(
         "--levels", default="easy,hard,illum", help="synthetic levels to run ('' = none)"
@@ -385,8 +385,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
     methods: dict[str, Method] = {}
     skipped: dict[str, str] = {}
     for name in [m for m in args.methods.split(",") if m]:
-        if name not in METHODS:
-            raise SystemExit(f"--methods: unknown method {name!r}; use {', '.join(METHODS)}")
+        if name not in METHODS + EXTRA_METHODS:
+            known = ", ".join(METHODS + EXTRA_METHODS)
+            raise SystemExit(f"--methods: unknown method {name!r}; use {known}")
         try:
             methods[name] = build_method(name, weights=args.weights)
         except MethodUnavailable as exc:
