@@ -19,11 +19,16 @@ class GroundTruthError(VoFrontError, ValueError):
     """A ground-truth file is malformed or does not cover the frames."""
 
 
+class SyntheticConfigError(VoFrontError, ValueError):
+    """A renderer setting or argument is invalid (names it and the fix)."""
+
+
 __all__ = [
     "CalibrationError",
     "CheckpointError",
     "GroundTruthError",
     "SequenceError",
+    "SyntheticConfigError",
     "TrackerError",
     "TrackerInputError",
     "VoFrontError",

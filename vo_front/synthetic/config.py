@@ -7,7 +7,7 @@ import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
-from vo_front.errors import VoFrontError
+from vo_front.errors import SyntheticConfigError
 
 __all__ = ["PROFILES", "SyntheticConfig", "SyntheticConfigError"]
 
@@ -21,10 +21,6 @@ PROFILES: dict[str, tuple[float, float, float, str]] = {
     "illumination": (0.3, 20.0, 0.6, "hand-held plus strong global exposure changes"),
     "occlusion": (0.4, 15.0, 0.0, "orbit close around the central box: many occlusions"),
 }
-
-
-class SyntheticConfigError(VoFrontError, ValueError):
-    """A renderer setting or argument is invalid (names it and the fix)."""
 
 
 @dataclass
