@@ -41,7 +41,9 @@ class LearnedConfig:
     use_fine: bool | None = None  # sub-pixel fine stage; None = as the checkpoint recommends
     fb_check: bool = False  # track predictions back to image 1 (forward-backward check)
     fb_threshold: float = 4.0  # px: larger return error -> FB_FAILED
-    num_threads: int | None = None  # torch CPU threads; None = leave torch's setting
+    # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
+    # 10x slower under load here. None = leave torch's setting.
+    num_threads: int | None = 1
     detection_threshold: float = 0.05  # keypoint heatmap threshold (XFeat's default)
     nms_size: int = 5  # NMS window of the keypoint heatmap (px)
 
