@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -95,7 +96,16 @@ def test_soft_targets_interpolate_the_true_position():
     assert torch.allclose(mean[0, :2], pts[0, :2], atol=1e-4)
 
 
-def test_tiny_model_overfits_a_batch():
+@pytest.fixture
+def one_thread():
+    """Two torch threads are up to 10x slower on a loaded 2-core CPU; restore afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_tiny_model_overfits_a_batch(one_thread):
     torch.manual_seed(0)
     model = TransformerTracker(
         {"d_model": 32, "num_heads": 2, "num_layers": 1, "identity_init": False}
@@ -113,7 +123,7 @@ def test_tiny_model_overfits_a_batch():
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert losses[-1] < 0.3 * losses[0]
 
 
