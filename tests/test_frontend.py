@@ -142,7 +142,12 @@ def test_bad_frames_do_not_stop_the_frontend():
         fe.process(np.zeros((120, 160), np.float32), 0.5)
     skipped = fe.skip(0.6, "frame 6: unreadable; skipped")
     assert skipped.skipped and skipped.index == 6
-    assert fe.frame_index == 7
+    back = fe.process(world[40:160, 40:200].copy(), 0.4)  # not after 0.4: skipped
+    assert back.skipped and "not after" in back.message
+    assert fe.process(world[40:160, 40:200].copy(), float("nan")).skipped
+    assert fe.frame_index == 9
+    ok = fe.process(world[40:160, 40:200].copy(), 0.7)
+    assert not ok.skipped and (ok.tracks.status == "tracked").any()
 
 
 def test_history_is_bounded():

@@ -14,8 +14,9 @@ New tracks are detected before the odometry step so that their first observation
 (this frame) reaches the odometry; the regions freed by this frame's outliers are
 refilled in the next frame.
 
-Bad frames do not stop the front-end: a frame of the wrong size is skipped (the result
-has ``skipped=True`` and no pose, tracks survive to the next frame); a black or
+Bad frames do not stop the front-end: a frame of the wrong size or with a timestamp not
+after the previous frame's is skipped (the result has ``skipped=True``, no pose and a
+message; tracks survive to the next frame); a black or
 textureless frame ends every track, the odometry sees no points and says so in its
 state, and tracking restarts from fresh detections when texture returns.
 """
@@ -157,6 +158,7 @@ class Frontend:
         self._prev = None  # previous frame's features
         self._index = 0
         self._last_pose: np.ndarray | None = None
+        self._last_timestamp: float | None = None
 
     @property
     def frame_index(self) -> int:
@@ -181,6 +183,22 @@ class Frontend:
         self._index += 1
         timings: dict[str, float] = {}
         grey = _to_grey(image, index)
+        try:
+            timestamp = float(timestamp)
+        except (TypeError, ValueError):
+            raise VoFrontError(
+                f"frame {index}: timestamp {timestamp!r} is not a number; pass seconds as float"
+            ) from None
+        if not np.isfinite(timestamp) or (
+            self._last_timestamp is not None and timestamp <= self._last_timestamp
+        ):
+            return self._skipped(
+                index,
+                float(timestamp),
+                f"frame {index}: timestamp {timestamp!r} is not after the previous frame's "
+                f"({self._last_timestamp!r}); frame skipped",
+                t_start,
+            )
         expected = (self.camera.height, self.camera.width)
         if grey.shape != expected:
             return self._skipped(
@@ -243,6 +261,7 @@ class Frontend:
             normalized = normalized[~outlier]
 
         self._prev = feats
+        self._last_timestamp = float(timestamp)
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
         if pose is not None:
             self._last_pose = pose
