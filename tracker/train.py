@@ -97,7 +97,12 @@ def coarse_losses(
     ocl_weight: float,
     pos_weight: float,
 ) -> dict[str, torch.Tensor]:
-    """Soft-target CE over the cells, CE on OCL for occluded points, position smooth-L1."""
+    """Soft-target CE over the cells, CE on OCL for occluded points, position smooth-L1.
+
+    The CE is a per-point mean with occluded points weighted by ``ocl_weight``. (A mean per
+    group, tried first, gave the ~11 % occluded points the weight of all visible ones: after
+    200 steps 43 % of visible points were called OCL.)
+    """
     log_prob = out["log_prob"]
     finite = torch.isfinite(points2).all(-1)
     vis = visible & finite
@@ -106,11 +111,11 @@ def coarse_losses(
     ce_occ = -log_prob[..., -1]
     occ = ~visible
     nv, no = vis.sum().clamp_min(1), occ.sum()
-    ce = (ce_vis * vis).sum() / nv
-    ocl = (ce_occ * occ).sum() / no.clamp_min(1)
+    ce_sum, ocl_sum = (ce_vis * vis).sum(), (ce_occ * occ).sum()
     pos_err = F.smooth_l1_loss(out["coarse"] / 8, torch.nan_to_num(points2) / 8, reduction="none")
     pos = (pos_err.sum(-1) * vis).sum() / nv
-    total = ce + ocl_weight * ocl + pos_weight * pos
+    total = (ce_sum + ocl_weight * ocl_sum) / (nv + ocl_weight * no) + pos_weight * pos
+    ce, ocl = ce_sum / nv, ocl_sum / no.clamp_min(1)
     return {"loss": total, "ce": ce.detach(), "ocl": ocl.detach(), "pos": pos.detach()}
 
 
