@@ -19,14 +19,14 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-__all__ = ["KeyframeSmoother", "SmootherConfig"]
+__all__ = ["KeyframeSmoother", "SmootherConfig", "bundle_adjust"]
 
 
 @dataclass
 class SmootherConfig:
     """Settings of :class:`KeyframeSmoother`."""
 
-    lag_keyframes: int = 8  # keyframes kept in the optimisation window
+    lag_keyframes: int = 10  # keyframes kept in the optimisation window
     pixel_sigma: float = 1.0  # observation noise, px
     robust: str = "huber"  # "huber" | "cauchy" | "none"
     robust_k: float = 1.5  # kernel width in sigmas
@@ -270,3 +270,83 @@ class KeyframeSmoother:
             self._lm_ever.discard(i)
         self._kf_pending.clear()
         self._lm_pending.clear()
+
+
+def bundle_adjust(
+    poses: dict[int, np.ndarray],
+    points: dict[int, np.ndarray],
+    observations: list[tuple[int, int, np.ndarray]],
+    focal: float,
+    fixed: int,
+    scale_pair: tuple[int, int] | None = None,
+    config: SmootherConfig | None = None,
+    iterations: int = 20,
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Batch Levenberg-Marquardt bundle adjustment (e.g. of the initialisation window).
+
+    ``poses``: frame -> ``world_T_camera``; ``points``: landmark -> world point;
+    ``observations``: ``(frame, landmark, normalised xy)``. Pose ``fixed`` is held (gauge) and,
+    with ``scale_pair``, the distance between those two poses (scale). Landmarks seen fewer
+    than twice and poses without observations are returned unchanged. Robust noise and
+    landmark priors as in :class:`KeyframeSmoother`. On a degenerate system (gtsam raises) the
+    input is returned.
+    """
+    cfg = config or SmootherConfig()
+    if fixed not in poses:
+        raise ValueError(f"fixed pose {fixed} is not among the poses")
+    count: dict[int, int] = {}
+    for f, lid, _ in observations:
+        if f in poses and lid in points:
+            count[lid] = count.get(lid, 0) + 1
+    use = {lid for lid, c in count.items() if c >= 2}
+    if not use:
+        return dict(poses), dict(points)
+    K = gtsam.Cal3_S2(focal, focal, 0.0, 0.0, 0.0)
+    base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
+    if cfg.robust == "none":
+        pix = base
+    else:
+        mk = gtsam.noiseModel.mEstimator
+        est = (mk.Huber if cfg.robust == "huber" else mk.Cauchy).Create(cfg.robust_k)
+        pix = gtsam.noiseModel.Robust.Create(est, base)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    seen_frames = set()
+    for f, lid, uv in observations:
+        if f in poses and lid in use:
+            m = np.asarray(uv, np.float64).reshape(2) * focal
+            graph.add(gtsam.GenericProjectionFactorCal3_S2(m, pix, _X(f), _L(lid), K))
+            seen_frames.add(f)
+    seen_frames.add(fixed)
+    for f in seen_frames:
+        values.insert(_X(f), gtsam.Pose3(np.asarray(poses[f], np.float64)))
+    for lid in use:
+        X = np.asarray(points[lid], np.float64)
+        values.insert(_L(lid), gtsam.Point3(X))
+        if cfg.landmark_prior_scale > 0:
+            d = max(cfg.landmark_prior_scale * float(np.linalg.norm(X - poses[fixed][:3, 3])), 1e-3)
+            graph.add(gtsam.PriorFactorPoint3(_L(lid), X, gtsam.noiseModel.Isotropic.Sigma(3, d)))
+    graph.add(
+        gtsam.PriorFactorPose3(
+            _X(fixed),
+            gtsam.Pose3(poses[fixed]),
+            gtsam.noiseModel.Isotropic.Sigma(6, cfg.prior_sigma),
+        )
+    )
+    if scale_pair is not None and all(f in seen_frames for f in scale_pair):
+        a, b = scale_pair
+        dist = float(np.linalg.norm(poses[b][:3, 3] - poses[a][:3, 3]))
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.scale_sigma)
+        graph.add(gtsam.RangeFactorPose3(_X(a), _X(b), dist, noise))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(iterations)
+    try:
+        result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    except RuntimeError:
+        return dict(poses), dict(points)
+    out_poses = dict(poses)
+    out_points = dict(points)
+    for f in seen_frames:
+        out_poses[f] = result.atPose3(_X(f)).matrix()
+    for lid in use:
+        out_points[lid] = np.asarray(result.atPoint3(_L(lid)))
+    return out_poses, out_points

@@ -278,16 +278,20 @@ def test_smoother_failure_is_reported_and_recovered(monkeypatch):
 
 
 def test_short_tracks_before_initialisation_still_get_poses():
-    """Slow sideways motion, 1 px noise, tracks living ~12 frames: the map comes late (from a
-    later reference frame) and is extended backwards so the early frames get real poses."""
-    poses = _motion("move_stop", 80)
+    """Slow sideways motion, 1 px noise, tracks living ~12 frames: the map may come from a later
+    reference frame; it is extended backwards so the early frames get real poses."""
+    poses = _motion("move_stop", 80, step=0.03)
     frames = make_tracks(poses, seed=3, noise_px=1.0, end_prob=0.08, surround=True)
     odo, results = run(frames)
     first_map = next(i for i, r in enumerate(results) if r.message.startswith("initialised"))
-    assert first_map > 20
+    assert first_map > 5
     est, gt = odo.trajectory(), gt_traj(poses)
     assert ate_rmse(est, gt) < 0.02 * path_length(gt)
     assert np.allclose(est.poses[0], np.eye(4), atol=1e-6)  # anchored at the first frame
+    # the frames before the map are not left at the start: they move with the camera
+    assert np.linalg.norm(est.positions[first_map - 1]) > 0.5 * np.linalg.norm(
+        est.positions[first_map]
+    )
 
 
 def test_bad_input_raises_value_error():

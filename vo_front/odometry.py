@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from geometry import epipolar
-from geometry.smoother import KeyframeSmoother, SmootherConfig
+from geometry.smoother import KeyframeSmoother, SmootherConfig, bundle_adjust
 
 __all__ = ["Odometry", "OdometryConfig", "OdometryResult"]
 
@@ -44,7 +44,8 @@ class OdometryConfig:
     epipolar_outlier_px: float = 2.0  # Sampson distance to that E flagging a track (~3 sigma)
     pnp_threshold_px: float = 2.0  # PnP RANSAC inlier threshold
     outlier_threshold_px: float = 3.0  # landmark reprojection error that flags a track
-    init_min_parallax_deg: float = 1.5  # median rotation-compensated parallax to initialise
+    init_gate_parallax_deg: float = 0.5  # rotation-fit residual before trying to initialise
+    init_min_parallax_deg: float = 1.5  # median ray angle of the first landmarks to accept
     init_min_landmarks: int = 40  # triangulated points needed to accept an initialisation
     init_max_frames: int = 60  # frames kept while waiting for parallax
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
@@ -55,9 +56,13 @@ class OdometryConfig:
     min_pnp_points: int = 12  # fewer 2-D/3-D inliers means "lost"
     min_tracks: int = 15  # fewer tracks means "lost"
     stationary_flow_px: float = 1.0  # median flow vs last keyframe below this: stationary
-    rotation_parallax_px: float = 1.0  # rotation-only residual below this (and turning): rotation
+    rotation_parallax_px: float = 1.0  # no map yet: rotation-only fit residual below this
+    rotation_max_baseline: float = 0.005  # mapped: camera moved less than this x median depth
     rotation_min_deg: float = 0.5
     rotation_fallback_px: float = 2.0  # PnP failed: rotation about the keyframe if this fits
+    init_bundle_adjust: bool = True  # bundle-adjust every frame of the initialisation window
+    init_window_keyframes: int = 0  # frames of that window added as keyframes (0: none)
+    relocalize_after_smoothing: bool = True  # PnP again the frames since the last keyframe
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
 
@@ -151,6 +156,8 @@ class Odometry:
         self._initialized = False
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
+        self._recent: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames since keyframe
+        self._first_view: dict[int, tuple[int, np.ndarray]] = {}  # unmapped track -> frame, xy
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._last_pose = np.eye(4)
         self._smoother: KeyframeSmoother | None = None
@@ -292,15 +299,15 @@ class Odometry:
         self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
         self._pending = self._pending[-cfg.init_max_frames :]
         parallax_deg = np.rad2deg(residual / self.focal)
-        if parallax_deg < cfg.init_min_parallax_deg:
+        if parallax_deg < cfg.init_gate_parallax_deg:
             state, what = "initializing", "too little parallax"
             if flow < cfg.stationary_flow_px:
                 state, what = "stationary", "stationary"
             elif residual < cfg.rotation_parallax_px and _angle_deg(rot.R) > cfg.rotation_min_deg:
                 state, what = "rotation", "rotation only"
             msg = (
-                f"initializing: {what}, parallax {parallax_deg:.2f} deg"
-                f" of {cfg.init_min_parallax_deg}"
+                f"initializing: {what}, rotation-compensated parallax {parallax_deg:.2f} deg"
+                f" of {cfg.init_gate_parallax_deg}"
             )
             return self._result(pose, inliers, False, state, msg, timings)
         tic = time.perf_counter()
@@ -325,6 +332,13 @@ class Odometry:
             cfg.triangulation_parallax_deg,
         )
         good = tri.valid & rel.inliers
+        ray_angle = np.rad2deg(np.median(tri.parallax[rel.inliers & (tri.depth > 0)]))
+        if not ray_angle >= cfg.init_min_parallax_deg:
+            msg = (
+                f"initializing: too little parallax, median ray angle {ray_angle:.2f} deg"
+                f" of {cfg.init_min_parallax_deg}"
+            )
+            return self._result(pose, inliers, False, "initializing", msg, timings)
         if good.sum() < cfg.init_min_landmarks:
             msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
             return self._result(pose, inliers, False, "initializing", msg, timings)
@@ -336,6 +350,10 @@ class Odometry:
             self._landmarks[int(tid)] = X
         # every frame of the window gets a pose: PnP, extending the map backwards in time
         poses = self._resolve_window({ref_index: ref_pose, index: pose}, ids, nrm, inliers)
+        if cfg.init_bundle_adjust and len(poses) > 2:
+            tic = time.perf_counter()
+            poses = self._adjust_window(poses, ref_index, index, ids[inliers], nrm[inliers])
+            timings["bundle_adjust"] = 1e3 * (time.perf_counter() - tic)
         kf0 = self._keyframes[self._init_kf]
         if kf0.frame != ref_index and kf0.frame in poses:
             # keep the window's first frame where it was (identity, or the pose before a loss)
@@ -351,16 +369,29 @@ class Odometry:
             first = self._new_keyframe(ref_index, poses[ref_index], ref_ids, ref_nrm)
         self._keyframes[self._init_kf].pose = self._frames[kf0.frame].pose.copy()
         self._keyframes[first].pose = poses[ref_index].copy()
+        # frames between the two become keyframes too (evenly spaced, as many as the lag
+        # allows) so that the smoother starts with the window's multi-view constraints
+        views = {i: (a, b) for i, a, b in self._pending}
+        between = sorted(i for i in poses if ref_index < i < index and i in views)
+        room = min(self.config.init_window_keyframes, self.config.smoother.lag_keyframes - 2)
+        if len(between) > room:
+            between = [between[int(j)] for j in np.linspace(0, len(between) - 1, room)]
+        keys = [first]
+        for i in between:
+            keys.append(self._new_keyframe(i, poses[i], *views[i]))
         key = self._new_keyframe(index, poses[index], ids[inliers], nrm[inliers])
+        keys.append(key)
         for i in poses:
             fr = self._frames[i]
             if fr.keyframe is None:
-                fr.ref, fr.rel = first, _inv(poses[ref_index]) @ fr.pose
-        smsg = self._start_smoother(first, key)
+                ref_key = max((k for k in keys if self._keyframes[k].frame <= i), default=first)
+                fr.ref = ref_key
+                fr.rel = _inv(self._keyframes[ref_key].pose) @ fr.pose
+        smsg = self._start_smoother(keys)
         self._pending = []
         self._initialized = True
         msg = (
-            f"initialised: {int(good.sum())} landmarks, parallax {parallax_deg:.2f} deg"
+            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg"
             f"{scale_note}{smsg}"
         )
         self._reinit_note = ""
@@ -433,6 +464,31 @@ class Odometry:
             if ok:
                 poses[j] = T
                 known[j] = views[j]
+        return poses
+
+    def _adjust_window(self, poses, ref_index, index, ids, nrm) -> dict[int, np.ndarray]:
+        """Bundle adjustment of the window's posed frames and landmarks (fixes the two-view
+        ambiguity of a small initial baseline); the reference stays, the first baseline keeps
+        its length."""
+        kf0 = self._keyframes[self._init_kf]
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        views[index] = (ids, nrm)
+        obs = []
+        for f in poses:
+            vid, vnrm = views[f]
+            for tid, uv in zip(vid, vnrm, strict=True):
+                if int(tid) in self._landmarks:
+                    obs.append((f, int(tid), uv))
+        poses, self._landmarks = bundle_adjust(
+            poses,
+            self._landmarks,
+            obs,
+            self.focal,
+            fixed=ref_index,
+            scale_pair=(ref_index, index),
+            config=self.config.smoother,
+        )
         return poses
 
     def _extend_map(self, ids: np.ndarray, known: dict, poses: dict[int, np.ndarray]) -> None:
@@ -517,13 +573,8 @@ class Odometry:
         if ok:
             inliers[sel[has & ~pnp_in]] = False  # landmark reprojection outliers
         ia, ib = _match(kf.ids, ids)
-        if ok:  # tracks without a landmark: epipolar check against the keyframe (wider baseline)
-            rel = _inv(pose) @ kf.pose  # camera_T_keyframe
-            if np.linalg.norm(rel[:3, 3]) > 0:
-                E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
-                err = np.abs(epipolar.sampson_error(E, kf.normalized[ia], nrm[ib])) * self.focal
-                no_lm = np.array([int(i) not in self._landmarks for i in ids[ib]], dtype=bool)
-                inliers[ib[no_lm & (err > 1.5 * cfg.epipolar_outlier_px)]] = False
+        if ok:  # tracks without a landmark: epipolar check against their first view
+            self._check_unmapped(pose, ids, nrm, inliers)
         ib_ok = inliers[ib]
         ia, ib = ia[ib_ok], ib[ib_ok]
         if len(ib) < cfg.min_tracks and not ok:
@@ -536,11 +587,17 @@ class Odometry:
             self._add_frame(timestamp, kf.pose, self._next_kf - 1)
             msg = f"stationary: median flow {flow:.2f} px vs keyframe"
             return self._result(kf.pose, inliers, False, "stationary", msg, timings)
-        rotating = (
-            rot is not None
-            and rot_resid < cfg.rotation_parallax_px
-            and _angle_deg(rot.R) > cfg.rotation_min_deg
-        )
+        if ok:  # turning in place: the PnP centre stays within a tiny fraction of the depth
+            rel_T = _inv(kf.pose) @ pose
+            rotating = _angle_deg(rel_T[:3, :3]) > cfg.rotation_min_deg and np.linalg.norm(
+                rel_T[:3, 3]
+            ) < cfg.rotation_max_baseline * self._median_depth(pose, ids[inliers])
+        else:
+            rotating = (
+                rot is not None
+                and rot_resid < cfg.rotation_parallax_px
+                and _angle_deg(rot.R) > cfg.rotation_min_deg
+            )
         if not ok:
             fits = rot is not None and rot_resid < cfg.rotation_fallback_px
             if fits and len(ib) >= cfg.min_tracks:
@@ -557,6 +614,7 @@ class Odometry:
             return self._lost(index, timestamp, ids, nrm, inliers, timings, int(has.sum()))
         state = "rotation" if rotating else "tracking"
         self._add_frame(timestamp, pose, self._next_kf - 1)
+        self._recent.append((index, ids[inliers].copy(), nrm[inliers].copy()))
         # keyframe decision
         R_rel = pose[:3, :3].T @ kf.pose[:3, :3]  # camera_R_keyframe
         parallax = (
@@ -581,17 +639,68 @@ class Odometry:
         timings["triangulation"] = 1e3 * (time.perf_counter() - tic)
         tic = time.perf_counter()
         smsg = self._smooth(key, new)
+        if self.config.relocalize_after_smoothing:
+            self._relocalize_recent(index)
+        self._recent = []
         timings["smoother"] = 1e3 * (time.perf_counter() - tic)
         live = set(ids[inliers].tolist())
         dead = [t for t in self._landmarks if t not in live]  # their tracks ended
         for t in dead:
             del self._landmarks[t]
+        self._first_view = {t: v for t, v in self._first_view.items() if t in live}
         if self._smoother is not None:
             self._smoother.forget(dead)
         pose = self._keyframes[key].pose
         self._frames[index].pose = pose.copy()
         msg += f"; keyframe {key}, {len(new)} new landmarks{smsg}"
         return self._result(pose, inliers, True, state, msg, timings)
+
+    def _check_unmapped(self, pose, ids, nrm, inliers) -> None:
+        """Flag tracks without a landmark whose point left the epipolar line of its first view
+        (the baseline since the track began, wider than frame to frame); remember first views
+        of new tracks."""
+        cfg = self.config
+        first = self._first_view
+        groups: dict[int, list[int]] = {}
+        for j in np.flatnonzero(inliers):
+            tid = int(ids[j])
+            if tid in self._landmarks:
+                continue
+            if tid in first:
+                groups.setdefault(first[tid][0], []).append(j)
+            else:
+                first[tid] = (len(self._frames), nrm[j].copy())
+        for frame, js in groups.items():
+            rel = _inv(pose) @ self._frames[frame].pose  # camera_T_first
+            if np.linalg.norm(rel[:3, 3]) == 0:
+                continue
+            E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
+            js = np.asarray(js)
+            n1 = np.stack([first[int(ids[j])][1] for j in js])
+            err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
+            inliers[js[err > 1.5 * cfg.epipolar_outlier_px]] = False
+
+    def _median_depth(self, pose: np.ndarray, ids: np.ndarray) -> float:
+        """Median depth of this frame's landmarks in the camera ``pose`` (inf when none)."""
+        pts = [self._landmarks[int(i)] for i in ids if int(i) in self._landmarks]
+        if not pts:
+            return np.inf
+        cTw = _inv(pose)
+        z = np.asarray(pts) @ cTw[2, :3] + cTw[2, 3]
+        z = z[z > 0]
+        return float(np.median(z)) if len(z) else np.inf
+
+    def _relocalize_recent(self, index: int) -> None:
+        """PnP the frames since the previous keyframe against the smoothed landmarks, so they
+        agree with both smoothed keyframes around them (no jump at the new keyframe)."""
+        for j, ids, nrm in self._recent:
+            if j == index:
+                continue
+            f = self._frames[j]
+            ok, pose, _ = self._pnp(ids, nrm, f.pose)
+            if ok and f.ref is not None and f.ref in self._keyframes:
+                f.pose = pose
+                f.rel = _inv(self._keyframes[f.ref].pose) @ pose
 
     def _triangulate_new(self, key: int) -> list[int]:
         """Triangulate tracks of keyframe ``key`` without a landmark from their oldest view."""
@@ -627,21 +736,30 @@ class Odometry:
         return new
 
     # ------------------------------------------------------------------ smoothing
-    def _start_smoother(self, first: int, second: int) -> str:
+    def _start_smoother(self, keys: list[int]) -> str:
+        """New smoother over keyframes ``keys`` (in time order): a prior on the first, the
+        distance first-last fixed (scale), weak odometry between neighbours, and every landmark
+        seen by two of them."""
         if not self.config.use_smoother:
             self._smoother = None
             return ""
-        self._smoother = KeyframeSmoother(self.focal, self.config.smoother)
-        a, b = self._keyframes[first], self._keyframes[second]
-        self._smoother.add_keyframe(first, a.pose, prior=True)
-        self._smoother.add_keyframe(second, b.pose, scale_from=first)
-        ia, ib = _match(a.ids, b.ids)
-        for i, j in zip(ia, ib, strict=True):
-            tid = int(a.ids[i])
-            if tid in self._landmarks:
-                self._smoother.add_landmark(
-                    tid, self._landmarks[tid], [(first, a.normalized[i]), (second, b.normalized[j])]
-                )
+        sm = self._smoother = KeyframeSmoother(self.focal, self.config.smoother)
+        for n, k in enumerate(keys):
+            pose = self._keyframes[k].pose
+            if n == 0:
+                sm.add_keyframe(k, pose, prior=True)
+            elif n == len(keys) - 1:
+                sm.add_keyframe(k, pose, scale_from=keys[0])
+            else:
+                sm.add_keyframe(k, pose, odometry_from=keys[n - 1])
+        obs: dict[int, list] = {}
+        for k in keys:
+            kf = self._keyframes[k]
+            for tid, uv in zip(kf.ids, kf.normalized, strict=True):
+                if int(tid) in self._landmarks:
+                    obs.setdefault(int(tid), []).append((k, uv))
+        for tid, o in obs.items():
+            sm.add_landmark(tid, self._landmarks[tid], o)
         return self._run_smoother()
 
     def _smooth(self, key: int, new: list[int]) -> str:
@@ -650,7 +768,7 @@ class Odometry:
             if not self.config.use_smoother or key - 1 not in self._keyframes:
                 return ""
             # (re)start anchored on the previous keyframe after a failed update
-            msg = self._start_smoother(key - 1, key)
+            msg = self._start_smoother([key - 1, key])
             return msg or "; smoother restarted from the last two keyframes"
         kf = self._keyframes[key]
         prev = key - 1
@@ -698,6 +816,8 @@ class Odometry:
         self._initialized = False
         self._init_kf = None
         self._pending = []
+        self._recent = []
+        self._first_view = {}
         self._add_frame(timestamp, pose, None)
         self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
         msg = f"tracking lost: {n} usable tracks; reinitialising from this frame"
