@@ -38,6 +38,7 @@ class LearnedConfig:
 
     weights: str | None = None  # checkpoint path; None = the shipped tracker/weights/tracker.pt
     min_confidence: float = 0.1  # 3x3 probability mass below this -> LOW_CONFIDENCE
+    ocl_threshold: float | None = None  # OCL if p(OCL) >= this; None = OCL token is the argmax
     use_fine: bool | None = None  # sub-pixel fine stage; None = as the checkpoint recommends
     fb_check: bool = False  # track predictions back to image 1 (forward-backward check)
     fb_threshold: float = 4.0  # px: larger return error -> FB_FAILED
@@ -128,6 +129,11 @@ class LearnedTracker(Tracker):
             )
 
     # ----------------------------------------------------------------- tracking
+    def _is_ocl(self, out: dict) -> torch.Tensor:
+        if self.config.ocl_threshold is None:
+            return out["is_ocl"]
+        return out["p_ocl"] >= self.config.ocl_threshold
+
     def _fine_map(self, f: LearnedFeatures) -> torch.Tensor:
         if f.fine_map is None:  # cached: a video frame is image 2, then image 1
             f.fine_map = self.model.fine.fine_map(f.fine, F.normalize(f.feats, dim=1))
@@ -144,7 +150,7 @@ class LearnedTracker(Tracker):
         return (
             pos[0].numpy().astype(np.float32),
             out["confidence"][0].numpy().astype(np.float32),
-            out["is_ocl"][0].numpy(),
+            self._is_ocl(out)[0].numpy(),
         )
 
     def track(self, prev: LearnedFeatures, points: np.ndarray, cur: LearnedFeatures) -> TrackOutput:

@@ -187,7 +187,11 @@ def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor):
 
 @torch.no_grad()
 def validate(
-    model: TransformerTracker, val: list[dict], radius_px=(6.0, 3.0, 1.0), min_confidence=0.0
+    model: TransformerTracker,
+    val: list[dict],
+    radius_px=(6.0, 3.0, 1.0),
+    min_confidence: float = 0.0,
+    ocl_threshold: float | None = None,
 ) -> dict:
     """Accuracy within 6/3/1 px of visible points (coarse and fine), OCL recall / false rate.
 
@@ -202,7 +206,8 @@ def validate(
         out = model.forward_coarse(item["feats1"], item["points1"], item["feats2"])
         fine = model.refine(out, item["fine1"], item["points1"], item["fine2"])
         vis, occ = item["visible"], ~item["visible"]
-        kept = ~out["is_ocl"] & (out["confidence"] >= min_confidence)
+        is_ocl = out["is_ocl"] if ocl_threshold is None else out["p_ocl"] >= ocl_threshold
+        kept = ~is_ocl & (out["confidence"] >= min_confidence)
         gt = torch.nan_to_num(item["points2"])
         for name, pos in (("coarse", out["coarse"]), ("fine", fine)):
             err = (pos - gt).norm(dim=-1)
@@ -564,7 +569,9 @@ def export(
     return out
 
 
-def evaluate(ckpt: str, pairs: int, size: tuple[int, int], points: int, thresholds) -> list:
+def evaluate(
+    ckpt: str, pairs: int, size: tuple[int, int], points: int, thresholds, ocl_thresholds=(None,)
+) -> list:
     """Validation metrics of a training or shipped checkpoint on bsds_val pairs."""
     from tracker.learned import load_tracker_modules
 
@@ -580,7 +587,9 @@ def evaluate(ckpt: str, pairs: int, size: tuple[int, int], points: int, threshol
     rows = []
     with torch.no_grad():
         for t in thresholds:
-            rows.append({"min_confidence": t, **validate(model.eval(), val, min_confidence=t)})
+            for o in ocl_thresholds:
+                m = validate(model.eval(), val, min_confidence=t, ocl_threshold=o)
+                rows.append({"min_confidence": t, "ocl_threshold": o, **m})
     return rows
 
 
@@ -593,9 +602,17 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--size", type=int, nargs=2, default=(256, 256), metavar=("H", "W"))
         p.add_argument("--points", type=int, default=256)
         p.add_argument("--thresholds", type=float, nargs="+", default=[0.0])
+        p.add_argument(
+            "--ocl-thresholds",
+            type=float,
+            nargs="+",
+            default=None,
+            help="p(OCL) cut-offs to try besides the argmax rule",
+        )
         p.add_argument("--json", type=Path, default=None)
         a = p.parse_args(argv[1:])
-        rows = evaluate(a.ckpt, a.pairs, tuple(a.size), a.points, a.thresholds)
+        ocl = [None, *(a.ocl_thresholds or [])]
+        rows = evaluate(a.ckpt, a.pairs, tuple(a.size), a.points, a.thresholds, ocl)
         for r in rows:
             print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}))
         if a.json:
