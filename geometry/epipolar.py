@@ -160,6 +160,7 @@ def recover_pose(
     distance_thresh: float = 1000.0,
     refine: bool = True,
     inlier_threshold: float = 0.002,
+    adaptive: bool = False,
 ) -> RelativePose:
     """Pick the one of four ``(R, t)`` decompositions of ``E`` with most points in front.
 
@@ -167,6 +168,10 @@ def recover_pose(
     inliers, then the inliers are re-selected among all finite points (Sampson error below
     ``inlier_threshold``, normalised units, and positive depth in both views) and the pose is
     polished again: MAGSAC's mask alone leaves ~2x the attainable rotation error.
+    With ``adaptive`` the re-selection threshold is 3 robust sigmas of the first refinement's
+    residuals, between a quarter of ``inlier_threshold`` and ``inlier_threshold``: accurate
+    tracks then shed the few slightly-off ones (occlusion edges, drift) that bias a small
+    baseline's pose (measured on rendered KLT tracks: rotation error 1.3 -> 0.2 deg).
 
     ``distance_thresh`` (in units of the unit-length baseline) is large on purpose: OpenCV's
     default of 50 picks flipped poses when the scene is deep relative to the baseline.
@@ -203,19 +208,24 @@ def recover_pose(
     if refine:
         R, t = refine_pose(R, t, a[inliers], b[inliers], huber=inlier_threshold)
         finite = _finite_mask(a, b)
+        thr = inlier_threshold
+        if adaptive:
+            r = np.abs(sampson_error(essential_from_pose(R, t), a[inliers], b[inliers]))
+            sigma = 1.4826 * float(np.median(r))
+            thr = float(np.clip(3.0 * sigma, 0.25 * inlier_threshold, inlier_threshold))
         for _ in range(2):
             err = np.full(n, np.inf)
             err[finite] = np.abs(sampson_error(essential_from_pose(R, t), a[finite], b[finite]))
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, t
             tri = triangulate(np.eye(4)[:3], T[:3], a, b, np.inf, 0.0)
-            cand = finite & (err < inlier_threshold) & (tri.depth > 0)
+            cand = finite & (err < thr) & (tri.depth > 0)
             with np.errstate(invalid="ignore"):
                 cand &= (tri.points @ R.T + t)[:, 2] > 0
             if cand.sum() < MIN_ESSENTIAL_POINTS:
                 break
             inliers = cand
-            R, t = refine_pose(R, t, a[inliers], b[inliers], huber=inlier_threshold)
+            R, t = refine_pose(R, t, a[inliers], b[inliers], huber=thr)
     return RelativePose(True, R, t, inliers)
 
 

@@ -315,7 +315,12 @@ class Odometry:
         if not ess.success:
             return self._result(pose, inliers, False, "initializing", ess.message, timings)
         rel = epipolar.recover_pose(
-            ess.E, n1, n2, ess.inliers, inlier_threshold=cfg.ransac_threshold_px / self.focal * 2
+            ess.E,
+            n1,
+            n2,
+            ess.inliers,
+            inlier_threshold=cfg.ransac_threshold_px / self.focal * 2,
+            adaptive=True,
         )
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
