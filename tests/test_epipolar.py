@@ -59,6 +59,28 @@ def test_refinement_beats_plain_magsac():
     assert rot_deg(ref.R, R) <= rot_deg(raw.R, R) + 1e-3
 
 
+def test_adaptive_threshold_sheds_slightly_off_tracks():
+    # accurate tracks (0.2 px) with 40 of 300 off by 1-2 px: a fixed 2 px threshold keeps them
+    # all, the adaptive one (3 robust sigmas) drops about half and the rotation does not suffer
+    fixed, adaptive = [], []
+    for seed in range(6):
+        _, R, _, n1, n2, _ = two_views(seed=seed, noise_px=0.2, outliers=20, t=(0.3, 0.05, 0.1))
+        rng = np.random.default_rng(seed + 100)
+        d = rng.normal(size=(40, 2))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        n2[20:60] += d * rng.uniform(1.0, 2.0, (40, 1)) / F
+        ess = epipolar.estimate_essential(n1, n2, 1.0, F)
+        a = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=2.0 / F)
+        b = epipolar.recover_pose(
+            ess.E, n1, n2, ess.inliers, inlier_threshold=2.0 / F, adaptive=True
+        )
+        assert b.inliers[20:60].sum() < 0.7 * a.inliers[20:60].sum()
+        assert b.inliers[60:].mean() > 0.9
+        fixed.append(rot_deg(a.R, R))
+        adaptive.append(rot_deg(b.R, R))
+    assert np.mean(adaptive) <= np.mean(fixed)
+
+
 def test_triangulation_recovers_points():
     X, R, t, n1, n2, _ = two_views(noise_px=0.0)
     T = np.eye(4)
