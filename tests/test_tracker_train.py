@@ -88,6 +88,15 @@ def test_train_resume_export(tmp_path):
     train(small_config(steps=12), tmp_path / "run", resume=str(mid), dataset_fn=stand_in)
     assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + 7 + 3
 
+    # a new schedule from finished weights (--init-from)
+    train(
+        small_config(stage="fine", steps=2),
+        tmp_path / "run2",
+        init_from=str(tmp_path / "run" / "last.pt"),
+        dataset_fn=stand_in,
+    )
+    assert load_checkpoint(tmp_path / "run2" / "last.pt")["train"]["global_step"] == 2
+
     out = export(str(tmp_path / "run" / "last.pt"), tmp_path / "ship.pt", None, "auto")
     shipped = load_checkpoint(out)
     assert shipped["model"]["coarse.log_temperature"].dtype == torch.float16

@@ -354,6 +354,7 @@ def train(
     resume: str | None = None,
     backbone_path: str | None = None,
     dataset_fn: Callable | None = None,
+    init_from: str | None = None,
 ) -> dict:
     """Run the curriculum; returns the last validation metrics."""
     global make_dataset
@@ -384,6 +385,9 @@ def train(
     model = TransformerTracker(cfg.model).to(device)
     start_stage, start_step, global_step, best = 0, 0, 0, -1.0
     opt_state = None
+    if init_from:  # weights only: a new schedule (e.g. a longer stage after a finished run)
+        blob = load_checkpoint(init_from)
+        load_state(model, blob["model"], init_from, "model")
     if resume:
         blob = load_checkpoint(resume)
         load_state(model, blob["model"], resume, "model")
@@ -635,7 +639,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--stage", choices=(*STAGES, "all"), default="all")
     p.add_argument("--steps", type=int, default=TrainConfig.steps)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--resume", default=None)
+    p.add_argument("--resume", default=None, help="continue a run where its checkpoint stopped")
+    p.add_argument("--init-from", default=None, help="start a new schedule from these weights")
     p.add_argument("--batch", type=int, default=TrainConfig.batch)
     p.add_argument("--lr", type=float, default=TrainConfig.lr)
     p.add_argument("--threads", type=int, default=TrainConfig.threads)
@@ -667,7 +672,7 @@ def main(argv: list[str] | None = None) -> None:
         bf16=a.bf16,
         model=a.model,
     )
-    metrics = train(cfg, a.out, a.resume, a.backbone)
+    metrics = train(cfg, a.out, a.resume, a.backbone, init_from=a.init_from)
     print(json.dumps(metrics, indent=2))
 
 
