@@ -48,6 +48,22 @@ class OutputDirError(VoFrontError, ValueError):
     """The --out directory cannot be used (exists and is not empty, or not writable)."""
 
 
+class OutputWriteError(VoFrontError, OSError):
+    """An output file could not be written (disk full, permissions)."""
+
+
+def _call(observer, method: str, *args) -> None:
+    """``observer.method(*args)``, turning an OSError into an error naming the file."""
+    try:
+        getattr(observer, method)(*args)
+    except OSError as exc:
+        where = getattr(observer, "path", type(observer).__name__)
+        raise OutputWriteError(
+            f"cannot write {where}: {exc.strerror or exc}; free disk space or choose "
+            "another --out (the files hold the frames done so far)"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vo-front",
@@ -204,7 +220,7 @@ def run(args: argparse.Namespace) -> dict:
                 result = frontend.process(frame.image, frame.timestamp)
                 gt = frame.gt_pose
             for obs in observers:
-                obs.on_frame(result, gt)
+                _call(obs, "on_frame", result, gt)
             if result.skipped and not args.quiet:
                 _warn(bar, f"vo-front: warning: {result.message}")
             done += 1
@@ -218,7 +234,7 @@ def run(args: argparse.Namespace) -> dict:
         trajectory = frontend.trajectory()  # smoothed poses of every processed frame
         for obs in observers:
             if hasattr(obs, "finalize"):
-                obs.finalize(trajectory)
+                _call(obs, "finalize", trajectory)
         completed = True
     finally:
         if bar is not None:
@@ -309,6 +325,10 @@ def main(argv: _Seq[str] | None = None) -> int:
             metrics = run(args)
     except (VoFrontError, TrackerError) as exc:
         print(f"vo-front: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the environment (disk, permissions), not the input
+        name = f" {exc.filename}" if exc.filename else ""
+        print(f"vo-front: error:{name} {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(
