@@ -442,7 +442,7 @@ def camera_from_dict(d: Mapping[str, Any]) -> Camera:
     """
     if not isinstance(d, Mapping):
         raise ValueError(f"camera description must be a mapping, got {type(d).__name__}")
-    unknown = sorted(set(d) - set(_KEYS))
+    unknown = sorted(set(d) - set(_KEYS), key=str)  # YAML keys may be ints, None, ...
     if unknown:
         raise ValueError(f"unknown camera key(s) {unknown}; allowed keys are {list(_KEYS)}")
     missing = [k for k in _KEYS[1:7] if k not in d]

@@ -59,9 +59,11 @@ class Trajectory:
             if np.max(np.abs(P[:, 3] - np.array([0.0, 0.0, 0.0, 1.0]))) > 1e-9:
                 raise ValueError("poses must have bottom row [0, 0, 0, 1]")
             R = P[:, :3, :3]
-            err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
-            if np.any(err > _ORTHO_TOL) or np.any(np.linalg.det(R) <= 0):
-                i = int(np.flatnonzero((err > _ORTHO_TOL) | (np.linalg.det(R) <= 0))[0])
+            with np.errstate(over="ignore", invalid="ignore"):  # huge values: rejected below
+                err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+                det = np.linalg.det(R)
+            if np.any(err > _ORTHO_TOL) or np.any(~(det > 0)):
+                i = int(np.flatnonzero((err > _ORTHO_TOL) | ~(det > 0))[0])
                 raise ValueError(f"pose {i} has a rotation block that is not a rotation matrix")
         self.timestamps = ts
         self.poses = P
@@ -221,10 +223,14 @@ def read_tum(path: str | PathLike[str]) -> Trajectory:
     p, rows = _lines(path)
     fmt = "timestamp tx ty tz qx qy qz qw"
     data = np.array([_numbers(p, n, line, 8, fmt) for n, line in rows])
-    qn = np.linalg.norm(data[:, 4:8], axis=1)
+    with np.errstate(over="ignore"):
+        qn = np.linalg.norm(data[:, 4:8], axis=1)
     if np.any(qn < 1e-6):
         n = rows[int(np.flatnonzero(qn < 1e-6)[0])][0]
         raise ValueError(f"{p}:{n}: quaternion has zero norm")
+    if not np.all(np.isfinite(qn)):  # e.g. 1e308 components: the norm overflows
+        n = rows[int(np.flatnonzero(~np.isfinite(qn))[0])][0]
+        raise ValueError(f"{p}:{n}: quaternion is too large to normalise")
     d = np.diff(data[:, 0])
     if np.any(d <= 0):
         k = int(np.flatnonzero(d <= 0)[0])
@@ -261,8 +267,9 @@ def read_kitti(
     poses[:, :3] = data
     poses[:, 3, 3] = 1.0
     R = poses[:, :3, :3]
-    err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
-    bad = (err > _ORTHO_TOL) | (np.linalg.det(R) <= 0)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge values: rejected as not rotations
+        err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+        bad = (err > _ORTHO_TOL) | ~(np.linalg.det(R) > 0)
     if np.any(bad):
         n = rows[int(np.flatnonzero(bad)[0])][0]
         raise ValueError(f"{p}:{n}: the 3x3 block is not a rotation matrix")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,7 +87,14 @@ def decode_image(path: Path, color: bool = False) -> np.ndarray:
         raise SequenceError(f"image {path} is an empty (zero-byte) file; restore or remove it")
     if _looks_truncated(data, path.suffix.lower()):
         raise SequenceError(f"image {path} is truncated (incomplete file); restore or remove it")
-    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as e:  # e.g. a header claiming more pixels than OpenCV allows
+        m = re.search(r"error: \([^)]*\) (.+?)(?: in function|$)", str(e))
+        reason = f" (OpenCV: {m.group(1)[:100]})" if m else ""
+        raise SequenceError(
+            f"image {path} could not be decoded{reason}; restore or remove it"
+        ) from None
     if img is None or img.size == 0:
         raise SequenceError(
             f"image {path} could not be decoded (corrupt or not an image); restore or remove it"

@@ -36,6 +36,8 @@ def load_camera_yaml(path: str | Path) -> Camera:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise CalibrationError(f"camera file {p} is not valid YAML{where}; {_DOC}") from None
+    except (ValueError, OverflowError, RecursionError) as e:  # e.g. 2001-13-45 read as a date
+        raise CalibrationError(f"camera file {p} is not valid YAML ({e}); {_DOC}") from None
     if not isinstance(data, dict):
         raise CalibrationError(
             f"camera file {p} must hold a mapping of keys (model, width, height, fx, fy, cx, "

@@ -35,6 +35,15 @@ def list_images(folder: Path) -> list[Path]:
     return sorted(files, key=lambda p: natural_key(p.name))
 
 
+def listed_file_exists(path: Path) -> bool:
+    """``path.is_file()`` for a name read from an index file: False, not OSError, for a
+    name the OS rejects (too long, ...)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
 def check_increasing(ts: np.ndarray, path: Path, lines: list[int] | None = None) -> None:
     """SequenceError naming the file (and line) if timestamps are not strictly increasing."""
     if not np.all(np.isfinite(ts)):

@@ -24,6 +24,7 @@ from vo_front.sequences.common import (
     check_first_image,
     check_increasing,
     list_images,
+    listed_file_exists,
     read_columns,
 )
 
@@ -36,10 +37,13 @@ def _mav_dir(root: Path) -> Path:
 
 def _int_ns(path: Path, lineno: int | None, s: str) -> int:
     try:
-        return int(s)
+        v = int(s)
     except ValueError:
+        v = -1
+    if not 0 <= v < 2**63:  # an int64 of nanoseconds
         where = f"{path}:{lineno}" if lineno else f"{path}"
-        raise SequenceError(f"{where}: expected an integer timestamp in ns, got {s!r}") from None
+        raise SequenceError(f"{where}: expected an integer timestamp in ns, got {s!r}")
+    return v
 
 
 def read_sensor_yaml(path: Path) -> tuple[dict, np.ndarray]:
@@ -49,10 +53,14 @@ def read_sensor_yaml(path: Path) -> tuple[dict, np.ndarray]:
             f"EuRoC camera calibration {path} does not exist; restore sensor.yaml or write "
             "camera.yaml in the sequence folder (see docs/data_formats.md)"
         )
-    text = re.sub(r"^%YAML:?\s*1\.\d+\s*$", "", path.read_text(), count=1, flags=re.MULTILINE)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise CalibrationError(f"cannot read EuRoC calibration {path}: {e}") from None
+    text = re.sub(r"^%YAML:?\s*1\.\d+\s*$", "", text, count=1, flags=re.MULTILINE)
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError, OverflowError, RecursionError):
         raise CalibrationError(f"EuRoC calibration {path} is not valid YAML") from None
     if not isinstance(data, dict):
         raise CalibrationError(f"EuRoC calibration {path} must be a YAML mapping")
@@ -87,6 +95,8 @@ def camera_from_sensor_yaml(path: Path, data: dict) -> Camera:
             f"{path}: camera_model {data.get('camera_model')!r} is not supported (pinhole only)"
         )
     w, h = get("resolution", 2)
+    if not (float(w).is_integer() and float(h).is_integer()):
+        raise CalibrationError(f"{path}: 'resolution' must be two integers, got {[w, h]!r}")
     fx, fy, cx, cy = get("intrinsics", 4)
     model = str(data.get("distortion_model", "radial-tangential")).lower()
     dist = get("distortion_coefficients", None) if "distortion_coefficients" in data else []
@@ -146,7 +156,7 @@ def open_euroc(root: Path, gt_max_dt: float = 0.02, gt_mode: GtMode = "require")
         paths = []
         for n, f in rows:
             p = data_dir / f[1]
-            if not p.is_file():
+            if not listed_file_exists(p):
                 raise SequenceError(f"{index}:{n}: image {p} does not exist; restore it")
             paths.append(p)
         lines = [n for n, _ in rows]

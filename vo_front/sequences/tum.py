@@ -14,6 +14,7 @@ from vo_front.sequences.common import (
     attach_ground_truth,
     check_first_image,
     check_increasing,
+    listed_file_exists,
     load_gt_file,
     parse_float,
     read_columns,
@@ -31,7 +32,7 @@ def open_tum(root: Path, gt_max_dt: float = 0.02, gt_mode: GtMode = "require") -
     paths = []
     for n, f in rows:
         p = root / f[1]
-        if not p.is_file():
+        if not listed_file_exists(p):
             raise SequenceError(f"{index}:{n}: image {p} does not exist; restore it or remove line")
         paths.append(p)
 
