@@ -203,3 +203,11 @@ def test_disk_full_is_one_line_exit_2(sequence, tmp_path, monkeypatch, capsys):
     assert len(err) == 1 and "tracks.csv" in err[0] and "No space left" in err[0]
     m = json.loads((out / "metrics.json").read_text())
     assert m["partial"] is True and len(read_tum(out / "trajectory.txt")) == 6
+
+
+def test_gt_mode_ignore_runs_without_ground_truth(sequence, tmp_path):
+    out = tmp_path / "run"
+    argv = [str(sequence), "--tracker", "klt", "--out", str(out), "--no-rerun", "--quiet"]
+    assert cli.main(argv + ["--max-frames", "4", "--gt-mode", "ignore"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["frames"] == 4 and "ate_rmse" not in m

@@ -108,7 +108,16 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"motion profile of the built-in synthetic sequence (default {SYNTHETIC_PROFILE}; "
         "see python -m vo_front.synthetic --help)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument(
+        "--gt-mode",
+        choices=("require", "trim", "ignore"),
+        default="require",
+        help="ground truth that does not cover every frame: require = error (default), "
+        "trim = run only the frames it covers, ignore = run without ground truth",
+    )
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress bar or summary (warnings still shown)"
+    )
     return p
 
 
@@ -182,7 +191,7 @@ def run(args: argparse.Namespace) -> dict:
             )
         out = args.out or Path("out") / args.sequence.resolve().name
         seq_path = args.sequence
-        seq = open_sequence(seq_path)  # fail on a bad sequence before touching --out
+        seq = open_sequence(seq_path, gt_mode=args.gt_mode)  # fail before touching --out
         _check_out(out, args.overwrite)
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
     frontend = Frontend(seq.camera, FrontendConfig(tracker=args.tracker))
@@ -221,7 +230,7 @@ def run(args: argparse.Namespace) -> dict:
                 gt = frame.gt_pose
             for obs in observers:
                 _call(obs, "on_frame", result, gt)
-            if result.skipped and not args.quiet:
+            if result.skipped:
                 _warn(bar, f"vo-front: warning: {result.message}")
             done += 1
             if bar is not None:
