@@ -127,11 +127,6 @@ def test_broken_images_mid_sequence_are_skipped_and_named(tmp_path, capsys, rend
     assert frames_in_csv.isdisjoint({2, 4, 6, 7})  # skipped frames have no rows
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vo_front/cli.py: --quiet ('no progress bar or summary') also hides the "
-    "'vo-front: warning: frame k ... skipped' lines, so a quiet run loses frames silently",
-)
 def test_quiet_run_still_warns_about_skipped_frames(tmp_path, capsys, rendered):
     seq = tmp_path / "seq"
     paths = write_folder(seq, rendered)
@@ -326,11 +321,6 @@ def test_ground_truth_not_covering_the_frames(tmp_path, capsys, rendered):
         open_sequence(seq, gt_mode="trim")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vo_front/cli.py has no --gt-mode option: a CLI user whose ground truth does not "
-    "cover every frame cannot run at all, although the error suggests gt_mode='trim'",
-)
 def test_cli_can_trim_or_ignore_ground_truth(tmp_path, capsys, rendered):
     camera, frames, poses = rendered
     seq = tmp_path / "seq"
@@ -338,11 +328,14 @@ def test_cli_can_trim_or_ignore_ground_truth(tmp_path, capsys, rendered):
     stamps = np.arange(N) / 30.0
     (seq / "times.txt").write_text("".join(f"{t:.6f}\n" for t in stamps))
     _write_gt(seq / "groundtruth.txt", stamps[2:8], poses[2:8])
-    try:
-        rc, _ = run_cli(capsys, seq, tmp_path / "o", "--gt-mode", "trim")
-    except SystemExit as exc:  # argparse: unrecognized arguments
-        rc = int(exc.code or 0)
-    assert rc == 0 and metrics(tmp_path / "o")["frames"] == 6
+    rc, err = run_cli(capsys, seq, tmp_path / "trim", "--gt-mode", "trim")
+    assert rc == 0, err
+    m = metrics(tmp_path / "trim")
+    assert m["frames"] == 6 and m["gt_frames"] == 6  # ground truth on each frame run
+    rc, err = run_cli(capsys, seq, tmp_path / "ignore", "--gt-mode", "ignore")
+    assert rc == 0, err
+    m = metrics(tmp_path / "ignore")
+    assert m["frames"] == N and "ate_rmse" not in m
 
 
 def test_malformed_ground_truth_names_the_line(tmp_path, capsys, rendered):

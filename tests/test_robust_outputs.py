@@ -216,12 +216,6 @@ def test_existing_output_folder_is_not_overwritten(sequence, tmp_path, capsys):
     assert "not a folder" in capsys.readouterr().err and target.read_text() == "x"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vo_front/cli.py main() catches only VoFrontError/TrackerError: a full disk "
-    "(OSError ENOSPC from an output writer) ends in a Python traceback instead of one "
-    "'vo-front: error: cannot write <file>: No space left on device' line",
-)
 def test_disk_full_is_a_one_line_error(sequence, tmp_path, monkeypatch, capsys):
     from vo_front import outputs
 
@@ -234,8 +228,14 @@ def test_disk_full_is_a_one_line_error(sequence, tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(outputs.TracksWriter, "on_frame", full)
     out = tmp_path / "run"
+    capsys.readouterr()
     rc = cli.main(argv(sequence, out, "--no-rerun"))
-    assert rc == 2 and "No space left" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("vo-front: error:"), err
+    assert "tracks.csv" in err[0] and "No space left" in err[0]
+    assert len(read_tum(out / "trajectory.txt")) == 6  # frames 0-5 reached the trajectory
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["partial"] is True and m["frames"] == 5
 
 
 # --- what the recording says ---------------------------------------------------------------
