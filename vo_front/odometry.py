@@ -61,7 +61,7 @@ class OdometryConfig:
     rotation_min_deg: float = 0.5
     rotation_fallback_px: float = 2.0  # PnP failed: rotation about the keyframe if this fits
     init_bundle_adjust: bool = True  # bundle-adjust every frame of the initialisation window
-    init_window_keyframes: int = 0  # frames of that window added as keyframes (0: none)
+    init_window_keyframes: int = 3  # frames of that window also made keyframes (multi-view start)
     relocalize_after_smoothing: bool = True  # PnP again the frames since the last keyframe
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
@@ -393,6 +393,10 @@ class Odometry:
                 fr.ref = ref_key
                 fr.rel = _inv(self._keyframes[ref_key].pose) @ fr.pose
         smsg = self._start_smoother(keys)
+        if self.config.relocalize_after_smoothing:  # window frames follow the smoothed map
+            self._recent = [v for v in self._pending if self._frames[v[0]].keyframe is None]
+            self._relocalize_recent(index)
+        self._recent = []
         self._pending = []
         self._initialized = True
         msg = (
