@@ -121,15 +121,18 @@ def test_outlier_tracks_are_flagged():
     odo = Odometry(CAM)
     dropped: set[int] = set()
     flagged = total = 0
+    prev_ids = np.zeros(0, np.int64)
     for k, (ts, ids, px, _) in enumerate(frames):
         keep = ~np.isin(ids, list(dropped))  # the front-end drops flagged tracks
         ids, px = ids[keep], px[keep].copy()
         pick = np.zeros(len(ids), bool)
-        if k >= 25:  # ten tracks per frame jump 20-40 px
-            pick[rng.choice(len(ids), 10, replace=False)] = True
+        if k >= 25:  # ten tracks per frame jump 20-40 px (not new ones: nothing to check)
+            old = np.flatnonzero(np.isin(ids, prev_ids))
+            pick[rng.choice(old, 10, replace=False)] = True
             px[pick] += rng.uniform(20, 40, (10, 2)).astype(np.float32)
         r = odo.update(ts, ids, px, CAM.undistort_points(px))
         dropped |= set(ids[~r.inliers].tolist())
+        prev_ids = ids
         if k >= 25:
             total += pick.sum()
             flagged += (~r.inliers[pick]).sum()
