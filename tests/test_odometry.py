@@ -353,8 +353,8 @@ def _klt_run(path, target=512):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "name, bound_m",
-    # measured 0.41 cm / 1.12 cm; KLT + unit-step E chaining gave 1.9 / 3.5 cm (DESIGN.md)
-    [("tum_fr2_desk_20", 0.01), ("kitti00_0100_0119", 0.025)],
+    # measured 0.32 cm / 0.95 cm; KLT + unit-step E chaining gave 1.9 / 3.5 cm (DESIGN.md)
+    [("tum_fr2_desk_20", 0.007), ("kitti00_0100_0119", 0.02)],
 )
 def test_real_sequences_with_klt(name, bound_m):
     from pathlib import Path
