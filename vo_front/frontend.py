@@ -157,7 +157,6 @@ class Frontend:
         self.table = TrackTable(self.config.max_history)
         self._prev = None  # previous frame's features
         self._index = 0
-        self._last_pose: np.ndarray | None = None
         self._last_timestamp: float | None = None
 
     @property
@@ -215,16 +214,15 @@ class Frontend:
 
         notes: list[str] = []
         ended: list[EndedTracks] = []
-        t = time.perf_counter()
-        if self._prev is not None and len(self.table):
-            out = self.tracker.track(self._prev, self.table.points, feats)
-            ended.append(self._end_rejected(out.points, out.status, out.confidence))
-        timings["track"] = _ms(t)
-
         textureless = float(grey.std()) < self.config.min_texture
+        t = time.perf_counter()
         if textureless:
             notes.append(f"frame {index} has no texture (grey std {grey.std():.2f}); tracks lost")
             ended.append(self.table.clear(EndReason.RESET))
+        elif self._prev is not None and len(self.table):
+            out = self.tracker.track(self._prev, self.table.points, feats)
+            ended.append(self._end_rejected(out.points, out.status, out.confidence))
+        timings["track"] = _ms(t)
 
         t = time.perf_counter()
         if not textureless:
@@ -263,8 +261,6 @@ class Frontend:
         self._prev = feats
         self._last_timestamp = float(timestamp)
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
-        if pose is not None:
-            self._last_pose = pose
         if odo.message:
             notes.append(str(odo.message))
         timings["total"] = _ms(t_start)
