@@ -2,6 +2,7 @@
 
     python benchmarks/long_run.py --frames 5000            # the run (KLT, 160x120)
     python benchmarks/long_run.py --frames 1000 --outputs  # + trajectory/tracks/metrics/.rrd
+    python benchmarks/long_run.py --frames 1000 --outputs rerun   # only the .rrd logger
     python benchmarks/long_run.py --frames 500 --tracker transformer
 
 One scene is built once; every frame is rendered in memory from the camera path
@@ -64,7 +65,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--every", type=int, default=100, help="sample every N frames")
     p.add_argument("--warmup", type=int, default=500, help="frames before the slope fit")
     p.add_argument("--max-slope", type=float, default=5.0, help="MB per 1000 frames allowed")
-    p.add_argument("--outputs", action="store_true", help="attach the CLI's writers + .rrd")
+    p.add_argument(
+        "--outputs",
+        nargs="?",
+        const="all",
+        choices=("all", "files", "rerun"),
+        default=None,
+        help="attach the CLI's observers: all (default), files (trajectory, tracks, metrics) "
+        "or rerun (the .rrd logger only)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write samples and verdict here")
     return p.parse_args(argv)
 
@@ -100,12 +109,13 @@ def main(argv=None) -> int:
 
         tmp = tempfile.TemporaryDirectory(prefix="long_run_")
         out = Path(tmp.name)
-        observers = [
-            TrajectoryWriter(out / "trajectory.txt"),
-            TracksWriter(out / "tracks.csv"),
-            RerunLogger(out / "recording.rrd", scene.camera),
-            MetricsWriter(out / "metrics.json"),
-        ]
+        if args.outputs in ("all", "files"):
+            observers.append(TrajectoryWriter(out / "trajectory.txt"))
+            observers.append(TracksWriter(out / "tracks.csv"))
+        if args.outputs in ("all", "rerun"):
+            observers.append(RerunLogger(out / "recording.rrd", scene.camera))
+        if args.outputs in ("all", "files"):
+            observers.append(MetricsWriter(out / "metrics.json"))
 
     states: collections.Counter = collections.Counter()
     samples: list[dict] = []
@@ -196,6 +206,7 @@ def main(argv=None) -> int:
         "wall_s": round(wall, 1),
         "cpu_s": round(cpu, 1),
         "fps": round(args.frames / wall, 1),
+        "outputs": args.outputs,
         "output_sizes_bytes": sizes,
         "load_average_end": round(os.getloadavg()[0], 2),
     }
