@@ -297,6 +297,20 @@ def test_short_tracks_before_initialisation_still_get_poses():
     )
 
 
+def test_noisy_tracks_scale_the_thresholds():
+    """2 px track noise: fixed thresholds (tuned for ~0.5 px) drop a third of the good tracks,
+    the measured noise scales them up and keeps the accuracy."""
+    poses = _motion("orbit", 60)
+    frames = make_tracks(poses, noise_px=2.0, seed=2)
+    gt = gt_traj(poses)
+    odo, results = run(frames)
+    assert 1.5 < odo.noise_px < 3.5
+    assert np.mean([r.inliers.mean() for r in results[10:]]) > 0.95
+    assert ate_rmse(odo.trajectory(), gt) < 0.01 * path_length(gt)
+    fixed, results_fixed = run(frames, OdometryConfig(adaptive_thresholds=False))
+    assert np.mean([r.inliers.mean() for r in results_fixed[10:]]) < 0.9
+
+
 def test_bad_input_raises_value_error():
     odo = Odometry(CAM)
     with pytest.raises(ValueError, match="track_ids"):

@@ -53,6 +53,10 @@ class OdometryConfig:
     keyframe_max_gap: int = 20  # frames between keyframes at most (when moving)
     triangulation_parallax_deg: float = 0.75  # least ray angle of a new landmark
     triangulation_max_error_px: float = 2.0
+    # thresholds above assume tracks good to ~this (px); with noisier tracks (PnP residuals
+    # tell) they all scale up by the measured noise / this, up to 4x
+    nominal_noise_px: float = 0.5
+    adaptive_thresholds: bool = True
     min_pnp_points: int = 12  # fewer 2-D/3-D inliers means "lost"
     min_tracks: int = 15  # fewer tracks means "lost"
     stationary_flow_px: float = 1.0  # median flow vs last keyframe below this: stationary
@@ -158,6 +162,7 @@ class Odometry:
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
         self._recent: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames since keyframe
         self._first_view: dict[int, tuple[int, np.ndarray]] = {}  # unmapped track -> frame, xy
+        self._noise_px = self.config.nominal_noise_px  # running estimate of the track noise
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._last_pose = np.eye(4)
         self._smoother: KeyframeSmoother | None = None
@@ -182,12 +187,11 @@ class Odometry:
             ia, ib = _match(self._prev[0], ids)
             tic = time.perf_counter()
             if len(ia) >= epipolar.MIN_ESSENTIAL_POINTS:
-                ess = epipolar.estimate_essential(
-                    self._prev[1][ia], nrm[ib], self.config.ransac_threshold_px, self.focal
-                )
+                thr = self.config.ransac_threshold_px * self._k
+                ess = epipolar.estimate_essential(self._prev[1][ia], nrm[ib], thr, self.focal)
                 if ess.success:
                     err = epipolar.sampson_error(ess.E, self._prev[1][ia], nrm[ib])
-                    bad = ~(np.abs(err) * self.focal < self.config.epipolar_outlier_px)
+                    bad = ~(np.abs(err) * self.focal < self.config.epipolar_outlier_px * self._k)
                     inliers[ib[bad]] = False
             timings["essential"] = 1e3 * (time.perf_counter() - tic)
         index = len(self._frames)
@@ -214,6 +218,18 @@ class Odometry:
     @property
     def state(self) -> str:
         return self._state
+
+    @property
+    def noise_px(self) -> float:
+        """Running estimate of the track noise (px, per axis) from PnP residuals."""
+        return self._noise_px
+
+    @property
+    def _k(self) -> float:
+        """Factor on the pixel thresholds for the measured track noise (1 for good tracks)."""
+        if not self.config.adaptive_thresholds:
+            return 1.0
+        return float(np.clip(self._noise_px / self.config.nominal_noise_px, 1.0, 4.0))
 
     # ------------------------------------------------------------------ input checks
     @staticmethod
@@ -522,7 +538,7 @@ class Odometry:
                 _inv(poses[far])[:3],
                 nrm_n[ia],
                 nrm_f[ib],
-                cfg.triangulation_max_error_px / self.focal,
+                cfg.triangulation_max_error_px * self._k / self.focal,
                 cfg.triangulation_parallax_deg,
             )
             for k in np.flatnonzero(tri.valid):
@@ -548,7 +564,7 @@ class Odometry:
                 self._Kn,
                 None,
                 iterationsCount=200,
-                reprojectionError=cfg.pnp_threshold_px,
+                reprojectionError=cfg.pnp_threshold_px * self._k,
                 confidence=0.999,
                 flags=cv2.SOLVEPNP_EPNP,
             )
@@ -564,9 +580,10 @@ class Odometry:
         proj = X @ R.T + tvec.ravel()
         with np.errstate(divide="ignore", invalid="ignore"):
             err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] * self.focal - x, axis=1)
-        good = (proj[:, 2] > 0) & (err < cfg.outlier_threshold_px)
+        good = (proj[:, 2] > 0) & (err < cfg.outlier_threshold_px * self._k)
         if good.sum() < cfg.min_pnp_points:
             return False, guess, mask
+        self._last_pnp_median_px = float(np.median(err[good]))
         mask[idx[~good]] = False
         mask[idx[good]] = True
         return True, _inv(cTw), mask
@@ -577,6 +594,9 @@ class Odometry:
         tic = time.perf_counter()
         ok, pose, pnp_in = self._pnp(ids[inliers], nrm[inliers], self._last_pose)
         timings["pnp"] = 1e3 * (time.perf_counter() - tic)
+        if ok:  # median of a 2-D Gaussian error norm is 1.177 sigma
+            sigma = self._last_pnp_median_px / 1.177
+            self._noise_px = 0.7 * self._noise_px + 0.3 * sigma
         sel = np.flatnonzero(inliers)
         has = np.array([int(i) in self._landmarks for i in ids[sel]], dtype=bool)
         if ok:
@@ -687,7 +707,7 @@ class Odometry:
             js = np.asarray(js)
             n1 = np.stack([first[int(ids[j])][1] for j in js])
             err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
-            inliers[js[err > 1.5 * cfg.epipolar_outlier_px]] = False
+            inliers[js[err > 1.5 * cfg.epipolar_outlier_px * self._k]] = False
 
     def _median_depth(self, pose: np.ndarray, ids: np.ndarray) -> float:
         """Median depth of this frame's landmarks in the camera ``pose`` (inf when none)."""
@@ -734,7 +754,7 @@ class Odometry:
                 P2,
                 old.normalized[ia],
                 kf.normalized[ib],
-                cfg.triangulation_max_error_px / self.focal,
+                cfg.triangulation_max_error_px * self._k / self.focal,
                 cfg.triangulation_parallax_deg,
             )
             for j in np.flatnonzero(tri.valid):
