@@ -4,19 +4,25 @@
 coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Per frame:
 
 1. essential matrix (MAGSAC) against the previous frame: tracks far from it are outliers;
-2. before a map exists, wait for parallax against the oldest frame of the initialisation window
-   that still shares enough tracks, then E + recoverPose (the first baseline is the unit of
-   length, or the previous map's speed after a loss) and triangulate the first landmarks;
+2. before a map exists, once the rotation-compensated parallax passes a cheap gate, E +
+   recoverPose (adaptive inlier threshold, Sampson refinement) against the oldest frame of the
+   initialisation window that still shares enough tracks; accepted when the median ray angle
+   of the triangulated points is large enough. The first baseline is the unit of length (after
+   a loss: the previous map's speed). Every window frame is then posed by PnP (the map is
+   extended backwards for short tracks), the window is bundle-adjusted and anchored at its
+   first frame, and a few window frames join the first smoother window;
 3. afterwards, PnP (RANSAC + LM refinement) against the landmarks gives the pose, so one scale
-   is carried along the sequence; landmark reprojection and the epipolar geometry to the last
-   keyframe flag more outliers;
+   is carried along the sequence; landmark reprojection and, for tracks without a landmark,
+   the epipolar geometry to their first view flag more outliers. All pixel thresholds scale
+   with the track noise measured from the PnP residuals;
 4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
-   there from their oldest keyframe observation, and the gtsam fixed-lag smoother
-   (:mod:`geometry.smoother`) refines keyframe poses and landmarks;
-5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept), a motion a
-   pure rotation explains is "rotation" (with too few landmarks the camera rotates about the
-   keyframe centre), and too few tracks / PnP inliers is "lost": the last pose is kept and a new
-   map is initialised from there.
+   there from their oldest keyframe observation, the gtsam fixed-lag smoother
+   (:mod:`geometry.smoother`) refines keyframe poses and landmarks, and the frames since the
+   previous keyframe are re-localised against the smoothed landmarks;
+5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept); turning with a
+   camera centre that stays put (relative to the scene depth) is "rotation" (with too few
+   landmarks the camera rotates about the keyframe centre); too few tracks / PnP inliers is
+   "lost": the last pose is kept and a new map is initialised from there.
 
 ``trajectory()`` returns every frame's best pose: smoothed keyframes, non-keyframes as their
 relative pose to their keyframe composed onto its smoothed pose.
