@@ -10,7 +10,8 @@ One scene is built once; every frame is rendered in memory from the camera path
 unless ``--outputs`` attaches the CLI's writers and the rerun logger (into a temporary
 folder, reporting their sizes). Every ``--every`` frames it samples the process RSS
 (``/proc/self/status`` VmRSS), the live tracks, landmarks, the smoother's window and the
-state counts, and prints a markdown table.
+state counts, and prints a markdown table; at the end, the ATE (Sim(3)-aligned) of the
+whole trajectory against the rendered path.
 
 Memory is called flat when the RSS slope after the warm-up (a least-squares line through
 the samples past ``--warmup`` frames) is below ``--max-slope`` MB per 1000 frames. The
@@ -124,6 +125,7 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     cpu_start = time.process_time()
     t_last, f_last = t_start, 0
+    gt_poses: list[np.ndarray] = []
     rss0 = rss_mb()
     print(HEADER)
     for i in range(args.frames):
@@ -138,6 +140,7 @@ def main(argv=None) -> int:
             errors.append(f"frame {i}: {type(exc).__name__}: {exc}")
             continue
         states[r.state] += 1
+        gt_poses.append(pose)
         if r.state == "lost":
             lost_at.append(i)
         for obs in observers:
@@ -179,13 +182,28 @@ def main(argv=None) -> int:
         sizes = {p.name: p.stat().st_size for p in Path(tmp.name).iterdir()}
         tmp.cleanup()
 
+    ate = None
+    if len(traj) == len(gt_poses) >= 3:
+        from geometry.metrics import absolute_trajectory_error
+        from geometry.trajectory import Trajectory
+
+        gt = Trajectory(traj.timestamps, np.stack(gt_poses))
+        try:
+            res = absolute_trajectory_error(traj, gt, align="sim3")
+            length = float(np.linalg.norm(np.diff(gt.positions, axis=0), axis=1).sum())
+            ate = {"rmse_m": round(res.rmse, 4), "path_m": round(length, 2)}
+            ate["percent_of_path"] = round(100 * res.rmse / length, 2) if length else None
+        except ValueError as exc:
+            ate = {"error": str(exc)}
+
     frames = np.array([s["frame"] for s in samples], float)
     rss = np.array([s["rss_mb"] for s in samples], float)
     fit = frames > args.warmup
     slope = float("nan")
     if fit.sum() >= 3:
         slope = float(np.polyfit(frames[fit], rss[fit], 1)[0] * 1000)
-    flat = bool(np.isfinite(slope) and slope < args.max_slope)
+    # None: too few samples after the warm-up to judge (a short run)
+    flat = bool(slope < args.max_slope) if np.isfinite(slope) else None
     verdict = {
         "frames": args.frames,
         "size": [args.width, args.height],
@@ -196,6 +214,7 @@ def main(argv=None) -> int:
         "lost_frames": len(lost_at),
         "first_lost": lost_at[:10],
         "trajectory_poses": len(traj),
+        "ate_sim3": ate,
         "trajectory_finite": bool(np.isfinite(traj.poses).all()) if len(traj) else False,
         "rss_start_mb": round(rss0, 1),
         "rss_after_warmup_mb": float(rss[fit][0]) if fit.any() else None,
@@ -218,8 +237,10 @@ def main(argv=None) -> int:
         print("ERROR", e)
     if args.json:
         args.json.write_text(json.dumps({"samples": samples, "verdict": verdict}, indent=2))
-    ok = flat and not errors and verdict["trajectory_finite"] and len(traj) == args.frames
-    print("verdict:", "OK (memory flat, no error)" if ok else "FLAGGED")
+    complete = verdict["trajectory_finite"] and len(traj) == args.frames
+    ok = flat is not False and not errors and complete
+    memory = {True: "memory flat", False: "memory grows", None: "too short to judge memory"}
+    print("verdict:", ("OK" if ok else "FLAGGED"), f"({memory[flat]}, {len(errors)} errors)")
     return 0 if ok else 1
 
 
