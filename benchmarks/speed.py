@@ -1,0 +1,461 @@
+"""Speed of the whole front-end: learned tracker vs KLT vs XFeat + LighterGlue (issue 6).
+
+    python benchmarks/speed.py --json out/speed.json                 # 300 frames, 640x480
+    python benchmarks/speed.py --frames 30 --trackers klt --json /tmp/s.json
+    python benchmarks/speed.py --frames 30 --trackers transformer --in-process \\
+        --torch-profile out/speed_profile.txt                          # op-level profile
+
+A handheld synthetic sequence (``vo_front.synthetic``) is rendered once into ``--cache``
+(default ``out/speed_cache``) and reused. Each method runs `vo_front.Frontend` with the
+same settings (``--tracks`` target live tracks, default 512) through the same code path,
+with a `RerunLogger` writing an .rrd into a temporary folder (``--no-log`` drops it), so
+the per-frame latency is the front-end's ``timings_ms["total"]`` plus the logger's
+``on_frame``. The first ``--warmup`` frames are not counted; frames are read from disk
+outside the timed region.
+
+Per method: median and p95 of the per-frame latency, frames/s (1000 / mean latency), the
+process CPU time per frame (all threads), peak RSS (``ru_maxrss`` of a fresh process per
+method unless ``--in-process``), the live tracks, and per-stage medians and means of
+``FrameResult.timings_ms`` (a stage absent in a frame counts 0 ms there). For the learned
+tracker the ``track`` stage is split into ``coarse`` (``forward_coarse``: projection,
+attention, coarse matching) and ``fine`` (fine map + ``refine``) by timing those model
+calls. The grouped columns of the table: backbone = ``prepare``; geometry = ``undistort``
++ ``odometry`` - ``smoother``; the odometry's own ``essential``, ``pnp``,
+``triangulation``, ``bundle_adjust`` are in the JSON.
+
+Wall times depend on what else runs on the machine: the load average at the start of
+the run and of each method is recorded with the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+METHODS = ("transformer", "klt", "xfeat_lighterglue")
+OURS = "transformer"
+#: table columns: (label, JSON stage key) of the grouped per-stage medians
+COLUMNS = (
+    ("backbone", "prepare"),
+    ("track", "track"),
+    ("coarse", "coarse"),
+    ("fine", "fine"),
+    ("redetect", "redetect"),
+    ("geometry", "geometry"),
+    ("smoother", "smoother"),
+    ("logging", "logging"),
+)
+
+
+# --------------------------------------------------------------------------- input
+
+
+def render_cached(
+    cache: Path, frames: int, width: int, height: int, profile: str, seed: int
+) -> Path:
+    """Render (or reuse) the benchmark sequence; returns its folder (TUM layout)."""
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    path = cache / f"{profile}_{frames}f_{width}x{height}_s{seed}"
+    if (path / "rgb.txt").is_file() and (path / "groundtruth.txt").is_file():
+        return path
+    cfg = SyntheticConfig(
+        frames=frames, width=width, height=height, profile=profile, seed=seed, write_depth=False
+    )
+    t0 = time.perf_counter()
+    render_sequence(path, cfg)
+    print(f"rendered {path.name} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return path
+
+
+def build_tracker(name: str, threads: int | None):
+    """The tracker called ``name`` (``METHODS``) with ``threads`` torch threads."""
+    if name == "xfeat_lighterglue":
+        from matcher_tracker import XFeatLighterGlueTracker
+
+        return XFeatLighterGlueTracker(num_threads=threads)
+    from tracker.registry import create_tracker
+
+    if name == "transformer":
+        return create_tracker(name, num_threads=threads)
+    if name == "klt":
+        if threads:
+            import torch
+
+            torch.set_num_threads(int(threads))
+        return create_tracker(name)
+    raise SystemExit(f"speed.py: error: unknown tracker {name!r}; use {', '.join(METHODS)}")
+
+
+# --------------------------------------------------------------------------- timing
+
+
+class StageClock:
+    """Times named calls on a tracker (instance-level wrappers); ``take()`` per frame."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    def wrap(self, owner, attr: str, stage: str) -> None:
+        import torch
+
+        inner = getattr(owner, attr)
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            with torch.profiler.record_function(stage):
+                out = inner(*args, **kwargs)
+            self.ms[stage] = self.ms.get(stage, 0.0) + (time.perf_counter() - t) * 1e3
+            return out
+
+        setattr(owner, attr, timed)
+
+    def take(self) -> dict[str, float]:
+        ms, self.ms = self.ms, {}
+        return ms
+
+
+def instrument(tracker, clock: StageClock) -> None:
+    """Label prepare/track/detect for the profiler; split the learned tracker's track."""
+    for attr in ("prepare", "track", "detect"):
+        clock.wrap(tracker, attr, f"tracker.{attr}")
+    model = getattr(tracker, "model", None)
+    if model is not None and hasattr(model, "forward_coarse"):
+        clock.wrap(model, "forward_coarse", "coarse")
+        if hasattr(model, "refine"):
+            clock.wrap(model, "refine", "fine")
+        fine = getattr(model, "fine", None)
+        if fine is not None and hasattr(fine, "fine_map"):
+            clock.wrap(fine, "fine_map", "fine")
+
+
+def frame_stages(timings: dict[str, float], extra: dict[str, float], log_ms: float) -> dict:
+    """One frame's stages: the front-end's timings + the tracker split + derived groups."""
+    s = {k: float(v) for k, v in timings.items()}
+    s.update({k: v for k, v in extra.items() if not k.startswith("tracker.")})
+    s["logging"] = log_ms
+    s["geometry"] = s.get("undistort", 0.0) + s.get("odometry", 0.0) - s.get("smoother", 0.0)
+    s["frame"] = s.get("total", 0.0) + log_ms
+    return s
+
+
+def summarize(stages: list[dict]) -> tuple[dict, dict]:
+    """Per-stage medians and means over frames (a stage missing in a frame counts 0)."""
+    keys = sorted({k for s in stages for k in s})
+    med, mean = {}, {}
+    for k in keys:
+        v = np.array([s.get(k, 0.0) for s in stages], float)
+        med[k], mean[k] = round(float(np.median(v)), 3), round(float(v.mean()), 3)
+    return med, mean
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process in MB (``ru_maxrss``; KB on Linux)."""
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / 1024.0 / (1024.0 if sys.platform == "darwin" else 1.0)
+
+
+# --------------------------------------------------------------------------- one method
+
+
+def run_method(
+    name: str,
+    seq_path: Path,
+    frames: int,
+    warmup: int,
+    tracks: int,
+    threads: int | None = 1,
+    log: bool = True,
+    torch_profile: Path | None = None,
+) -> dict:
+    """Run the front-end with tracker ``name`` over the first ``warmup + frames`` frames."""
+    import torch
+
+    from vo_front.frontend import Frontend, FrontendConfig
+    from vo_front.redetect import RedetectConfig
+    from vo_front.sequences import open_sequence
+
+    load = os.getloadavg()
+    seq = open_sequence(seq_path)
+    n = min(len(seq), warmup + frames)
+    if n <= warmup:
+        raise SystemExit(
+            f"speed.py: error: {seq_path} has {len(seq)} frames, need more than --warmup {warmup}"
+        )
+    tracker = build_tracker(name, threads)
+    clock = StageClock()
+    instrument(tracker, clock)
+    fe = Frontend(
+        seq.camera,
+        FrontendConfig(tracker=name, redetect=RedetectConfig(target_tracks=tracks)),
+        tracker=tracker,
+    )
+    tmp = tempfile.TemporaryDirectory(prefix="speed_")
+    logger = None
+    if log:
+        from vo_front.rerun_log import RerunLogger
+
+        logger = RerunLogger(Path(tmp.name) / "recording.rrd", seq.camera)
+
+    stages: list[dict] = []
+    live: list[int] = []
+    cpu_ms: list[float] = []
+    states: dict[str, int] = {}
+    prof = None
+    for i, frame in enumerate(seq):
+        if i >= n:
+            break
+        image = frame.image
+        if i == warmup and torch_profile is not None:
+            prof = torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU])
+            prof.__enter__()
+        c0 = time.process_time()
+        clock.take()
+        result = fe.process(image, frame.timestamp)
+        t = time.perf_counter()
+        if logger is not None:
+            with torch.profiler.record_function("logging"):
+                logger.on_frame(result, frame.gt_pose)
+        log_ms = (time.perf_counter() - t) * 1e3
+        c1 = time.process_time()
+        if i < warmup:
+            continue
+        stages.append(frame_stages(result.timings_ms, clock.take(), log_ms))
+        live.append(len(result.tracks))
+        cpu_ms.append((c1 - c0) * 1e3)
+        states[result.state] = states.get(result.state, 0) + 1
+    if prof is not None:
+        prof.__exit__(None, None, None)
+        torch_profile.parent.mkdir(parents=True, exist_ok=True)
+        table = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=40)
+        torch_profile.write_text(table)
+    rrd_bytes = 0
+    if logger is not None:
+        logger.close()
+        rrd_bytes = (Path(tmp.name) / "recording.rrd").stat().st_size
+    tmp.cleanup()
+
+    total = np.array([s["frame"] for s in stages], float)
+    med, mean = summarize(stages)
+    return {
+        "tracker": name,
+        "frames": len(stages),
+        "warmup": warmup,
+        "ms_median": round(float(np.median(total)), 2),
+        "ms_p95": round(float(np.percentile(total, 95)), 2),
+        "ms_mean": round(float(total.mean()), 2),
+        "fps": round(1000.0 / float(total.mean()), 2),
+        "cpu_ms_median": round(float(np.median(cpu_ms)), 2),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+        "tracks_median": int(np.median(live)),
+        "stages_ms_median": med,
+        "stages_ms_mean": mean,
+        "states": states,
+        "rrd_bytes": rrd_bytes,
+        "torch_threads": torch.get_num_threads(),
+        "load_average_start": [round(x, 2) for x in load],
+    }
+
+
+# --------------------------------------------------------------------------- report
+
+
+def machine_info() -> dict:
+    import cv2
+    import torch
+
+    model = platform.processor()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "cores_usable": usable,
+        "torch_version": torch.__version__,
+        "torch_threads_default": torch.get_num_threads(),
+        "opencv_version": cv2.__version__,
+        "opencv_threads": cv2.getNumThreads(),
+        "python": platform.python_version(),
+        "load_average_start": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def ratios(results: dict) -> None:
+    """Add ``ratio_to_ours`` (this method's median / ours) to each result, in place."""
+    ours = results.get(OURS)
+    for r in results.values():
+        if ours and "ms_median" in r and "ms_median" in ours:
+            r["ratio_to_ours"] = round(r["ms_median"] / ours["ms_median"], 3)
+
+
+def markdown(results: dict) -> str:
+    head = ["method", "ms median", "ms p95", "fps", "x ours", "CPU ms", "peak RSS MB", "tracks"]
+    head += [label for label, _ in COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1))]
+    lines[-1] += "|"
+    for name, r in results.items():
+        if "error" in r:
+            lines.append(f"| {name} | failed: {r['error']} |" + " |" * (len(head) - 2))
+            continue
+        med = r["stages_ms_median"]
+        row = [
+            name,
+            f"{r['ms_median']:.1f}",
+            f"{r['ms_p95']:.1f}",
+            f"{r['fps']:.1f}",
+            f"{r.get('ratio_to_ours', float('nan')):.2f}",
+            f"{r['cpu_ms_median']:.1f}",
+            f"{r['peak_rss_mb']:.0f}",
+            str(r["tracks_median"]),
+        ]
+        row += [f"{med[key]:.1f}" if key in med else "-" for _, key in COLUMNS]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def targets(results: dict) -> list[str]:
+    """The issue's targets as lines: ours / XFeat+LighterGlue <= 0.5, ours / KLT <= 8, 30 fps."""
+    ours = results.get(OURS, {})
+    if "ms_median" not in ours:
+        return []
+    out = []
+    for other, limit in (("xfeat_lighterglue", 0.5), ("klt", 8.0)):
+        r = results.get(other, {})
+        if "ms_median" in r:
+            q = ours["ms_median"] / r["ms_median"]
+            verdict = "met" if q <= limit else "NOT met"
+            out.append(f"ours / {other} = {q:.2f} (target <= {limit:g}: {verdict})")
+    verdict = "met" if ours["fps"] >= 30 else "NOT met"
+    out.append(f"ours at {ours['fps']:.1f} frames/s (goal 30: {verdict})")
+    return out
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--frames", type=int, default=300, help="measured frames per method")
+    p.add_argument("--warmup", type=int, default=10, help="frames before measuring")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--trackers", default=",".join(METHODS), help="comma list: " + ",".join(METHODS))
+    p.add_argument("--tracks", type=int, default=512, help="target live tracks")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
+    p.add_argument("--profile", default="handheld", help="camera path of the rendered sequence")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache", type=Path, default=ROOT / "out" / "speed_cache")
+    p.add_argument("--no-log", action="store_true", help="no RerunLogger attached")
+    p.add_argument("--in-process", action="store_true", help="all methods in this process")
+    p.add_argument("--torch-profile", type=Path, default=None, help="write torch.profiler table")
+    p.add_argument("--json", type=Path, default=None, help="write the results here")
+    args = p.parse_args(argv)
+    names = [t.strip() for t in args.trackers.split(",") if t.strip()]
+    bad = [t for t in names if t not in METHODS]
+    if bad or not names:
+        p.error(f"--trackers: unknown {', '.join(bad) or '(empty)'}; use {', '.join(METHODS)}")
+    if args.frames < 1 or args.warmup < 0 or args.tracks < 1:
+        p.error("--frames and --tracks must be >= 1, --warmup >= 0")
+    if args.width < 32 or args.height < 32:
+        p.error("--width / --height: at least 32 px")
+    args.names = names
+    return args
+
+
+def _child(args: argparse.Namespace, name: str, argv: list[str]) -> dict:
+    """Run one method in a fresh interpreter (its own peak RSS); returns its result."""
+    with tempfile.TemporaryDirectory(prefix="speed_child_") as d:
+        out = Path(d) / "r.json"
+        cmd = [sys.executable, str(Path(__file__).resolve()), *argv]
+        cmd += ["--trackers", name, "--in-process", "--json", str(out)]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0 or not out.is_file():
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+            return {"tracker": name, "error": tail[0][:200]}
+        return json.loads(out.read_text())["methods"][name]
+
+
+def _pass_through(argv: list[str]) -> list[str]:
+    """``argv`` without the options the parent sets for each child."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a in ("--trackers", "--json", "--torch-profile"):
+            skip = True
+            continue
+        if a.split("=", 1)[0] in ("--trackers", "--json", "--torch-profile") or a == "--in-process":
+            continue
+        out.append(a)
+    return out
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse_args(argv)
+    if str(Path(__file__).resolve().parent) not in sys.path:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+    info = machine_info()
+    seq = render_cached(
+        args.cache, args.warmup + args.frames, args.width, args.height, args.profile, args.seed
+    )
+    threads = args.threads or None
+    results: dict[str, dict] = {}
+    for name in args.names:
+        print(f"{name}: {args.frames} frames, load {os.getloadavg()[0]:.2f}", file=sys.stderr)
+        if args.in_process:
+            results[name] = run_method(
+                name, seq, args.frames, args.warmup, args.tracks, threads,
+                log=not args.no_log, torch_profile=args.torch_profile,
+            )  # fmt: skip
+        else:
+            results[name] = _child(args, name, _pass_through(argv))
+    ratios(results)
+    report = {
+        "command": "python benchmarks/speed.py " + " ".join(argv),
+        "sequence": str(seq),
+        "size": [args.width, args.height],
+        "target_tracks": args.tracks,
+        "warmup": args.warmup,
+        "rerun_logging": not args.no_log,
+        "in_process": bool(args.in_process),
+        "machine": info,
+        "load_average_end": [round(x, 2) for x in os.getloadavg()],
+        "methods": results,
+        "targets": targets(results),
+    }
+    print(markdown(results))
+    for line in report["targets"]:
+        print(line)
+    print(
+        f"load average at start {info['load_average_start']}, end {report['load_average_end']};"
+        f" {info['cores']} cores, torch {info['torch_version']}"
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2))
+    return 0 if all("error" not in r for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
