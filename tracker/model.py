@@ -248,11 +248,17 @@ class TransformerTracker(nn.Module):
             "f2n": f2n,
         }
 
-    def forward(self, feats1, points1, feats2, fine1=None, fine2=None) -> dict[str, torch.Tensor]:
-        """Coarse (and, with the 1/4-res ``fine`` maps, fine) tracking; see module docstring."""
-        out = self.forward_coarse(feats1, points1, feats2)
+    def forward(
+        self, feats1, points1, feats2, fine1=None, fine2=None, coarse_frozen: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """Coarse (and, with the 1/4-res ``fine`` maps, fine) tracking; see module docstring.
+
+        ``coarse_frozen``: the coarse stage runs without gradients (fine-stage training).
+        """
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not coarse_frozen):
+            out = self.forward_coarse(feats1, points1, feats2)
         if fine1 is not None and fine2 is not None:
-            out["fine"] = self.refine(out, fine1, points1, fine2)
+            out["fine"] = self.refine(out, fine1, points1, fine2, detach=coarse_frozen)
         return out
 
     def refine(self, out, fine1, points1, fine2, detach: bool = False, maps=None) -> torch.Tensor:

@@ -487,12 +487,14 @@ def train(
             h, w = f2.shape[-2:]
             t0 = time.monotonic()
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-                if stage == "fine":
-                    with torch.no_grad():
-                        out_c = model.forward_coarse(f1, p1, f2)
-                    fine = (net.module if ddp else net).refine(out_c, fi1, p1, fi2, detach=True)
+                if stage == "fine":  # through net's forward, so DDP syncs the gradients
+                    out_c = net(f1, p1, f2, fi1, fi2, coarse_frozen=True)
                     losses = fine_loss(
-                        fine.float(), out_c["coarse"], p2, visible, model.conf["fine_radius"]
+                        out_c["fine"].float(),
+                        out_c["coarse"],
+                        p2,
+                        visible,
+                        model.conf["fine_radius"],
                     )
                 else:
                     out_c = net(f1, p1, f2)
