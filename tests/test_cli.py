@@ -56,7 +56,7 @@ def test_writes_every_output(sequence, tmp_path, capsys):
     assert {r[0] for r in rows} == {str(i) for i in range(24)}
     assert {r[-1] for r in rows} == {"new", "tracked"}
     ents = _entities(out / "recording.rrd")
-    assert {"/world/camera/image", "/world/camera/image/tracks", "/world/trajectory"} <= ents
+    assert {"/world/camera/image", "/world/camera/image/tracks", "/world/trajectory/00000"} <= ents
     assert "/world/ground_truth" in ents
 
 

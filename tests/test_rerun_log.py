@@ -79,8 +79,8 @@ def test_rrd_contains_logged_entities(tmp_path, monkeypatch):
         "/world/camera/image/tracks",
         "/world/camera/image/ended",
         "/world/camera/image/tails",
-        "/world/trajectory",
-        "/world/keyframes",
+        "/world/trajectory/00000",
+        "/world/keyframes/00000",
         "/world/landmarks",
         "/world/ground_truth",
         "/metrics/tracks",
@@ -106,6 +106,23 @@ def test_rrd_readable_without_close(tmp_path):
     log.rec.flush()  # what happens every flush_every frames; no footer written
     assert "/world/camera/image/tracks" in _entities(path)
     log.close()
+
+
+def test_trajectory_is_logged_in_bounded_blocks(tmp_path):
+    from vo_front.rerun_log import RerunConfig
+
+    cam = PinholeCamera(64, 48, 50.0, 50.0, 31.5, 23.5)
+    path = tmp_path / "blocks.rrd"
+    log = RerunLogger(path, cam, RerunConfig(trajectory_block=3, log_image=False))
+    for i in range(7):
+        log.on_frame(_result(i))
+    log.close()
+    ents = _entities(path)
+    assert {"/world/trajectory/00000", "/world/trajectory/00001", "/world/trajectory/00002"} <= ents
+    assert "/world/trajectory/00003" not in ents
+    # Blocks join up: each starts with the previous block's last camera centre.
+    assert len(log._traj.points) == 3  # block 2 holds frames 4, 5, 6
+    np.testing.assert_allclose(log._traj.points[0], [0.2, 0.0, 0.04])
 
 
 def test_pad_tails_keeps_the_drawn_line():

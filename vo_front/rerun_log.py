@@ -11,10 +11,12 @@ What the recording holds (timelines ``frame`` (sequence) and ``time`` (seconds))
                                 magenta = RANSAC outlier, orange = low confidence / FB
                                 failure, grey = left the image / invalid / reset
 ``world/camera/image/tails``    LineStrips2D, each track's last ``tail_length`` positions
-``world/trajectory``            LineStrips3D of the estimated camera centres so far
+``world/trajectory/<block>``    LineStrips3D of the estimated camera centres, in blocks of
+                                ``trajectory_block`` frames (each block's strip grows until
+                                it is full, so a frame costs O(block), not O(frames so far))
 ``world/trajectory_smoothed``   LineStrips3D, the final smoothed trajectory (static, when
                                 the run completes)
-``world/keyframes``             Points3D of the keyframe camera centres
+``world/keyframes/<block>``     Points3D of the keyframe camera centres (blocks as above)
 ``world/landmarks``             Points3D of the triangulated landmarks
 ``world/ground_truth``          LineStrips3D, ground truth Sim(3)-aligned onto the estimate
                                 (static, written on close when ground truth was given)
@@ -62,7 +64,7 @@ class RerunConfig:
     log_image: bool = True
     tail_length: int = 8  # positions per track tail
     point_radius: float = 2.0
-    max_trajectory_points: int = 5000  # the trajectory strip is subsampled beyond this
+    trajectory_block: int = 100  # camera centres per world/trajectory/<block> strip
     flush_every: int = 10  # frames
 
 
@@ -81,6 +83,24 @@ def _pad_tails(tails: list[np.ndarray], length: int) -> np.ndarray:
         out[i, n - len(t) :] = t
         out[i, : n - len(t)] = t[0]
     return out
+
+
+class _Blocks:
+    """Points split into numbered entities of at most ``size`` points (bounded per-frame cost).
+
+    A new block starts with the last point of the previous one, so strips stay connected.
+    """
+
+    def __init__(self, prefix: str, size: int) -> None:
+        self.prefix, self.size = prefix, max(int(size), 2)
+        self.index, self.points = 0, []
+
+    def add(self, point: np.ndarray) -> tuple[str, np.ndarray]:
+        if len(self.points) >= self.size:
+            self.index += 1
+            self.points = self.points[-1:]
+        self.points.append(np.asarray(point, np.float64).copy())
+        return f"{self.prefix}/{self.index:05d}", np.array(self.points)
 
 
 class RerunLogger:
@@ -102,9 +122,9 @@ class RerunLogger:
         self.rec.save(str(self.path))
         if recording_name:
             self.rec.send_recording_name(recording_name)
-        self._positions: list[np.ndarray] = []
-        self._keyframes: list[np.ndarray] = []
-        self._est: dict[int, np.ndarray] = {}
+        self._traj = _Blocks("world/trajectory", self.config.trajectory_block)
+        self._kfs = _Blocks("world/keyframes", self.config.trajectory_block)
+        self._est: dict[int, np.ndarray] = {}  # frame -> camera centre
         self._gt: dict[int, np.ndarray] = {}
         self._frames = 0
         self._closed = False
@@ -122,9 +142,6 @@ class RerunLogger:
                 image_plane_distance=0.5,
             ),
             static=True,
-        )
-        rec.log(
-            "world/trajectory", rr.LineStrips3D.from_fields(colors=[(255, 200, 0)]), static=True
         )
 
     # ------------------------------------------------------------------ per frame
@@ -156,9 +173,7 @@ class RerunLogger:
         colors = np.where(tr.is_new[:, None], _NEW, _TRACKED).astype(np.uint8)
         rec.log(
             "world/camera/image/tracks",
-            rr.Points2D(
-                tr.pixels, colors=colors, radii=cfg.point_radius, class_ids=tr.is_new.astype(int)
-            ),
+            rr.Points2D(tr.pixels, colors=colors, radii=cfg.point_radius),
         )
         ended = result.ended
         ecol = np.array([_ENDED.get(r, _ENDED_OTHER) for r in ended.reason.tolist()], np.uint8)
@@ -175,20 +190,14 @@ class RerunLogger:
                 "world/camera",
                 rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]),
             )
-            self._positions.append(pose[:3, 3].copy())
-            self._est[result.index] = pose
+            self._est[result.index] = pose[:3, 3].copy()
             if gt_pose is not None and np.isfinite(gt_pose).all():
-                self._gt[result.index] = np.asarray(gt_pose, np.float64)
-            pts = np.array(self._positions)
-            step = max(1, int(np.ceil(len(pts) / cfg.max_trajectory_points)))
-            strip = np.concatenate([pts[:-1:step], pts[-1:]]) if len(pts) > 1 else pts
-            rec.log("world/trajectory", rr.LineStrips3D([strip]))
+                self._gt[result.index] = np.asarray(gt_pose, np.float64)[:3, 3].copy()
+            path, strip = self._traj.add(pose[:3, 3])
+            rec.log(path, rr.LineStrips3D([strip], colors=[(255, 200, 0)]))
             if result.is_keyframe:
-                self._keyframes.append(pose[:3, 3].copy())
-                rec.log(
-                    "world/keyframes",
-                    rr.Points3D(np.array(self._keyframes), colors=[(255, 200, 0)], radii=0.01),
-                )
+                path, pts = self._kfs.add(pose[:3, 3])
+                rec.log(path, rr.Points3D(pts, colors=[(255, 200, 0)], radii=0.01))
         if len(result.landmarks):
             rec.log(
                 "world/landmarks",
@@ -220,8 +229,8 @@ class RerunLogger:
             return
         from geometry.metrics import umeyama_alignment
 
-        est = np.array([self._est[i][:3, 3] for i in common])
-        gt = np.array([self._gt[i][:3, 3] for i in common])
+        est = np.array([self._est[i] for i in common])
+        gt = np.array([self._gt[i] for i in common])
         try:
             # Fit gt -> est so the ground truth is drawn in the estimate's frame and scale.
             s, R, t = umeyama_alignment(gt, est, with_scale=True)
