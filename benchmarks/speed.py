@@ -5,8 +5,9 @@
     python benchmarks/speed.py --frames 30 --trackers transformer --in-process \\
         --torch-profile out/speed_profile.txt                          # op-level profile
 
-A handheld synthetic sequence (``vo_front.synthetic``) is rendered once into ``--cache``
-(default ``out/speed_cache``) and reused. Each method runs `vo_front.Frontend` with the
+A handheld synthetic sequence (``vo_front.synthetic``, ``--sequence-frames`` long, default
+310) is rendered once into ``--cache`` (default ``out/speed_cache``) and reused; a shorter
+run takes its first frames. Each method runs `vo_front.Frontend` with the
 same settings (``--tracks`` target live tracks, default 512) through the same code path,
 with a `RerunLogger` writing an .rrd into a temporary folder (``--no-log`` drops it), so
 the per-frame latency is the front-end's ``timings_ms["total"]`` plus the logger's
@@ -363,6 +364,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
     p.add_argument("--profile", default="handheld", help="camera path of the rendered sequence")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--sequence-frames",
+        type=int,
+        default=310,
+        help="length of the rendered sequence (at least --warmup + --frames); shorter runs use "
+        "its first frames, so they see the same images as the full run",
+    )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "speed_cache")
     p.add_argument("--no-log", action="store_true", help="no RerunLogger attached")
     p.add_argument("--in-process", action="store_true", help="all methods in this process")
@@ -416,9 +424,8 @@ def main(argv=None) -> int:
     if str(Path(__file__).resolve().parent) not in sys.path:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
     info = machine_info()
-    seq = render_cached(
-        args.cache, args.warmup + args.frames, args.width, args.height, args.profile, args.seed
-    )
+    length = max(args.warmup + args.frames, args.sequence_frames)
+    seq = render_cached(args.cache, length, args.width, args.height, args.profile, args.seed)
     threads = args.threads or None
     results: dict[str, dict] = {}
     for name in args.names:

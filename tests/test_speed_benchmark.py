@@ -16,6 +16,7 @@ sys.path.insert(0, str(BENCH))
 import speed  # noqa: E402
 
 TINY = ["--frames", "6", "--warmup", "2", "--width", "96", "--height", "64", "--tracks", "40"]
+TINY += ["--sequence-frames", "8"]
 METHOD_KEYS = {"ms_median", "ms_p95", "fps", "peak_rss_mb", "stages_ms_median", "cpu_ms_median"}
 STAGES = {"prepare", "track", "redetect", "geometry", "logging", "odometry", "total", "frame"}
 
