@@ -7,22 +7,25 @@
 
 A handheld synthetic sequence (``vo_front.synthetic``, ``--sequence-frames`` long, default
 310) is rendered once into ``--cache`` (default ``out/speed_cache``) and reused; a shorter
-run takes its first frames. Each method runs `vo_front.Frontend` with the
-same settings (``--tracks`` target live tracks, default 512) through the same code path,
-with a `RerunLogger` writing an .rrd into a temporary folder (``--no-log`` drops it), so
-the per-frame latency is the front-end's ``timings_ms["total"]`` plus the logger's
+run takes its first frames. Each method runs `vo_front.Frontend` with the same settings
+(``--tracks`` target live tracks, default 512) through the same code path, with a
+`RerunLogger` writing an .rrd into a temporary folder (``--no-log`` drops it), so the
+per-frame latency is the front-end's ``timings_ms["total"]`` plus the logger's
 ``on_frame``. The first ``--warmup`` frames are not counted; frames are read from disk
 outside the timed region.
 
 Per method: median and p95 of the per-frame latency, frames/s (1000 / mean latency), the
 process CPU time per frame (all threads), peak RSS (``ru_maxrss`` of a fresh process per
-method unless ``--in-process``), the live tracks, and per-stage medians and means of
+method unless ``--in-process``), the live tracks, per-stage medians and means of
 ``FrameResult.timings_ms`` (a stage absent in a frame counts 0 ms there). For the learned
 tracker the ``track`` stage is split into ``coarse`` (``forward_coarse``: projection,
 attention, coarse matching) and ``fine`` (fine map + ``refine``) by timing those model
-calls. The grouped columns of the table: backbone = ``prepare``; geometry = ``undistort``
-+ ``odometry`` - ``smoother``; the odometry's own ``essential``, ``pnp``,
-``triangulation``, ``bundle_adjust`` are in the JSON.
+calls; ``tracker_cpu_ms_median`` holds the process CPU time of the tracker calls
+(``tracker.prepare`` / ``track`` / ``detect``, ``coarse``, ``fine``), a view of the work
+that a loaded machine distorts less than wall time. The grouped columns of the table:
+backbone = ``prepare``; geometry = ``undistort`` + ``odometry`` - ``smoother``; the
+odometry's own ``essential``, ``pnp``, ``triangulation``, ``bundle_adjust`` are in the
+JSON.
 
 Wall times depend on what else runs on the machine: the load average at the start of
 the run and of each method is recorded with the numbers.
@@ -108,6 +111,7 @@ class StageClock:
 
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
+        self.cpu_ms: dict[str, float] = {}
 
     def wrap(self, owner, attr: str, stage: str) -> None:
         import torch
@@ -115,17 +119,19 @@ class StageClock:
         inner = getattr(owner, attr)
 
         def timed(*args, **kwargs):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             with torch.profiler.record_function(stage):
                 out = inner(*args, **kwargs)
             self.ms[stage] = self.ms.get(stage, 0.0) + (time.perf_counter() - t) * 1e3
+            self.cpu_ms[stage] = self.cpu_ms.get(stage, 0.0) + (time.process_time() - c) * 1e3
             return out
 
         setattr(owner, attr, timed)
 
-    def take(self) -> dict[str, float]:
-        ms, self.ms = self.ms, {}
-        return ms
+    def take(self) -> tuple[dict[str, float], dict[str, float]]:
+        """This frame's (wall ms, process CPU ms) per wrapped stage; resets both."""
+        ms, cpu, self.ms, self.cpu_ms = self.ms, self.cpu_ms, {}, {}
+        return ms, cpu
 
 
 def instrument(tracker, clock: StageClock) -> None:
@@ -211,6 +217,7 @@ def run_method(
         logger = RerunLogger(Path(tmp.name) / "recording.rrd", seq.camera)
 
     stages: list[dict] = []
+    tracker_cpu: list[dict] = []
     live: list[int] = []
     cpu_ms: list[float] = []
     states: dict[str, int] = {}
@@ -233,7 +240,9 @@ def run_method(
         c1 = time.process_time()
         if i < warmup:
             continue
-        stages.append(frame_stages(result.timings_ms, clock.take(), log_ms))
+        wall, cpu = clock.take()
+        stages.append(frame_stages(result.timings_ms, wall, log_ms))
+        tracker_cpu.append(cpu)
         live.append(len(result.tracks))
         cpu_ms.append((c1 - c0) * 1e3)
         states[result.state] = states.get(result.state, 0) + 1
@@ -263,6 +272,7 @@ def run_method(
         "tracks_median": int(np.median(live)),
         "stages_ms_median": med,
         "stages_ms_mean": mean,
+        "tracker_cpu_ms_median": summarize(tracker_cpu)[0],
         "states": states,
         "rrd_bytes": rrd_bytes,
         "torch_threads": torch.get_num_threads(),

@@ -33,6 +33,7 @@ def _check_method(r: dict, frames: int) -> None:
     assert med["frame"] >= med["total"]  # the frame includes the logger's time
     assert r["stages_ms_mean"]["frame"] == pytest.approx(r["ms_mean"], rel=0.01)
     assert r["tracks_median"] > 0
+    assert {"tracker.prepare", "tracker.track"} <= set(r["tracker_cpu_ms_median"])
 
 
 def test_speed_klt_tiny_in_process(tmp_path, capsys):
