@@ -234,3 +234,49 @@ def test_sudden_cut_loses_tracks_then_recovers(forward_sequence, tmp_path):
     after = [fe.process(b[i].image, 1.0 + i / 30) for i in range(1, 24)]
     assert all(r.pose is not None and np.isfinite(r.pose).all() for r in after)
     assert after[-1].state in ("tracking", "rotation")  # re-initialised on the new scene
+
+
+class _CountingKLT(KLTTracker):
+    """KLT that records, per track() call, which frame the points are tracked from."""
+
+    name = "counting"  # not "klt": anchored tracking is on by default
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.frame = -1
+        self.calls: list[tuple[int, int, int]] = []  # (source frame, target frame, points)
+
+    def prepare(self, image):
+        self.frame += 1
+        feats = super().prepare(image)
+        feats.frame = self.frame
+        return feats
+
+    def track(self, prev, points, cur):
+        self.calls.append((prev.frame, cur.frame, len(points)))
+        return super().track(prev, points, cur)
+
+
+def test_anchored_tracking_tracks_from_the_anchor_frame():
+    world = _world(4)
+    klt = _CountingKLT()
+    cfg = FrontendConfig(anchor_max_age=3, redetect=RedetectConfig(target_tracks=150))
+    fe = Frontend(CAM, cfg, tracker=klt, odometry=RecordingOdometry())
+    assert fe.anchored
+    frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(7)]
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    sources = {}
+    for src, dst, _ in klt.calls:
+        sources.setdefault(dst, set()).add(src)
+    assert sources[1] == {0} and sources[2] <= {0, 1} and 0 in sources[2]
+    assert 0 in sources[3]  # still the anchor (age 3 reached after frame 3)
+    assert 3 in sources[4] and 0 not in sources[4]  # re-anchored at frame 3
+    # Positions stay right although frames are skipped over: 2 px/frame to the left.
+    last = results[-1].tracks
+    old = last.age == 7
+    assert old.sum() > 0.5 * len(results[0].tracks)
+    r0 = results[0].tracks
+    first = {int(i): p for i, p in zip(r0.ids, r0.pixels, strict=True)}
+    d = np.array([p - first[int(i)] for i, p in zip(last.ids[old], last.pixels[old], strict=True)])
+    np.testing.assert_allclose(np.median(d, axis=0), [-12, 0], atol=0.3)
+    assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker(), odometry=None).anchored

@@ -55,6 +55,14 @@ class FrontendConfig:
     redetect: RedetectConfig = field(default_factory=RedetectConfig)
     odometry: Any = None  # vo_front.odometry.OdometryConfig; None = its defaults
     max_history: int = 32  # positions kept per track (for tails / velocity)
+    # Anchored tracking: track from an anchor frame straight into the current one instead of
+    # chaining frame to frame, so per-step errors do not accumulate (a drift the learned
+    # tracker, with ~0.8 px per step, has and KLT mostly has not). None = on for every
+    # tracker but KLT. A new anchor is taken every anchor_max_age frames, or when fewer
+    # than anchor_min_share of the live tracks are anchored (the rest are chained).
+    anchored: bool | None = None
+    anchor_max_age: int = 20
+    anchor_min_share: float = 0.6
     min_texture: float = 2.0  # grey-level std below which a frame counts as textureless
 
 
@@ -155,6 +163,10 @@ class Frontend:
             odometry = Odometry(camera, self.config.odometry or OdometryConfig())
         self.odometry = odometry
         self.table = TrackTable(self.config.max_history)
+        anchored = self.config.anchored
+        self.anchored = (getattr(tracker, "name", "") != "klt") if anchored is None else anchored
+        self._anchor = None  # anchor frame's features (anchored tracking)
+        self._anchor_age = 0
         self._prev = None  # previous frame's features
         self._index = 0
         self._last_timestamp: float | None = None
@@ -219,9 +231,10 @@ class Frontend:
         if textureless:
             notes.append(f"frame {index} has no texture (grey std {grey.std():.2f}); tracks lost")
             ended.append(self.table.clear(EndReason.RESET))
+            self._anchor = None
         elif self._prev is not None and len(self.table):
-            out = self.tracker.track(self._prev, self.table.points, feats)
-            ended.append(self._end_rejected(out.points, out.status, out.confidence))
+            pts, status, conf = self._track(feats)
+            ended.append(self._end_rejected(pts, status, conf))
         timings["track"] = _ms(t)
 
         t = time.perf_counter()
@@ -260,6 +273,8 @@ class Frontend:
 
         self._prev = feats
         self._last_timestamp = float(timestamp)
+        if self.anchored:
+            self._update_anchor(feats)
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
         if odo.message:
             notes.append(str(odo.message))
@@ -295,6 +310,42 @@ class Frontend:
         )
 
     # ------------------------------------------------------------------ helpers
+    def _track(self, feats) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, status and confidence of every live track in the current frame.
+
+        Anchored tracks go from the anchor frame straight to ``feats``; the others (born
+        after the anchor, or all tracks without anchoring) from the previous frame.
+        """
+        table = self.table
+        n = len(table)
+        if not self.anchored or self._anchor is None:
+            out = self.tracker.track(self._prev, table.points, feats)
+            return out.points, out.status, out.confidence
+        points = np.full((n, 2), np.nan, np.float32)
+        status = np.full(n, int(TrackStatus.INVALID), np.uint8)
+        conf = np.zeros(n, np.float32)
+        groups = ((table.anchored, self._anchor, table.anchor), (~table.anchored, self._prev, None))
+        for mask, source, start in groups:
+            if not mask.any():
+                continue
+            src = table.points[mask] if start is None else start[mask]
+            out = self.tracker.track(source, src, feats)
+            points[mask], status[mask], conf[mask] = out.points, out.status, out.confidence
+        return points, status, conf
+
+    def _update_anchor(self, feats) -> None:
+        self._anchor_age += 1
+        table = self.table
+        share = float(np.mean(table.anchored)) if len(table) else 0.0
+        if (
+            self._anchor is None
+            or self._anchor_age >= self.config.anchor_max_age
+            or share < self.config.anchor_min_share
+        ):
+            self._anchor = feats
+            self._anchor_age = 0
+            table.set_anchor()
+
     def _end_rejected(
         self, points: np.ndarray, status: np.ndarray, confidence: np.ndarray
     ) -> EndedTracks:

@@ -83,6 +83,7 @@ class TrackTable:
         self.age = np.zeros(0, np.int32)
         self.velocity = np.zeros((0, 2), np.float32)  # px / frame, last step
         self.confidence = np.zeros(0, np.float32)  # tracker confidence of the last step
+        self.anchor = np.zeros((0, 2), np.float32)  # position in the anchor frame, NaN = none
         self.is_new = np.zeros(0, bool)
         # history[:, -1] is the newest position; unfilled slots are NaN.
         self.history = np.full((0, self.max_history, 2), np.nan, np.float32)
@@ -123,6 +124,7 @@ class TrackTable:
         self.age = np.concatenate([self.age, np.ones(n, np.int32)])
         self.velocity = np.concatenate([self.velocity, np.zeros((n, 2), np.float32)])
         self.confidence = np.concatenate([self.confidence, np.ones(n, np.float32)])
+        self.anchor = np.concatenate([self.anchor, np.full((n, 2), np.nan, np.float32)])
         self.is_new = np.concatenate([self.is_new, np.ones(n, bool)])
         self.history = np.concatenate([self.history, hist])
         return new_ids
@@ -158,9 +160,19 @@ class TrackTable:
         self.age = self.age[keep]
         self.velocity = self.velocity[keep]
         self.confidence = self.confidence[keep]
+        self.anchor = self.anchor[keep]
         self.is_new = self.is_new[keep]
         self.history = self.history[keep]
         return ended
+
+    @property
+    def anchored(self) -> np.ndarray:
+        """(N,) bool: the track has a position in the current anchor frame."""
+        return np.isfinite(self.anchor).all(axis=1)
+
+    def set_anchor(self) -> None:
+        """Make the current frame the anchor: every live track's anchor = its position."""
+        self.anchor = self.points.copy()
 
     def clear(self, reason: str = EndReason.RESET) -> EndedTracks:
         """End every live track."""
