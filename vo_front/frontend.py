@@ -10,6 +10,14 @@ One call of `Frontend.process` per frame::
           -> end geometric outliers
           -> FrameResult
 
+Anchored tracking (the default for the learned tracker, off for KLT): tracks are moved
+from an *anchor* frame straight into the current frame, not chained frame to frame, so
+the tracker's per-step error does not accumulate; tracks born after the anchor are
+chained from the previous frame until the next anchor (every ``anchor_max_age`` frames,
+or sooner when too few tracks are anchored). Measured on the rendered handheld sequence
+(480x360): the learned tracker's median error vs ground truth after 10 frames is 3.6 px
+chained and 0.8 px anchored; KLT (0.2 px chained) is better chained.
+
 New tracks are detected before the odometry step so that their first observation
 (this frame) reaches the odometry; the regions freed by this frame's outliers are
 refilled in the next frame.
