@@ -320,6 +320,21 @@ def markdown_table(results: dict[str, dict[str, dict]], skipped: dict[str, str])
 # --------------------------------------------------------------------------- CLI
 
 
+def summary_table(results: dict[str, dict[str, dict]]) -> str:
+    """Compact view: correct@6 of 512 (acc@6) per level, median px on the first level, ms."""
+    if not results:
+        return ""
+    levels = list(next(iter(results.values())).keys())
+    head = "| method | " + " | ".join(levels) + f" | median px ({levels[0]}) | ms/pair |"
+    lines = [head, "|---" * (len(levels) + 3) + "|"]
+    for name, per in results.items():
+        cells = [f"{per[lv]['correct6']:.0f} ({100 * per[lv]['acc6']:.1f} %)" for lv in levels]
+        ms = np.mean([per[lv]["ms_per_pair"] or 0.0 for lv in levels])
+        med = _fmt(per[levels[0]]["median_px"], ".2f")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {med} | {ms:.0f} |")
+    return "\n".join(lines)
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -403,6 +418,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     table = markdown_table(results, skipped)
     print()
     print(table)
+    print("\ncorrect@6 of the queries per pair (accuracy@6):\n")
+    print(summary_table(results))
     report = {
         "results": results,
         "skipped": skipped,
