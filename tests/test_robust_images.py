@@ -116,12 +116,6 @@ def test_covered_lens_for_30_frames_then_recovery(world):
     check_recovers(results, range(14, 44))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vo_front/odometry.py: while the lens is covered (0 tracks) every frame is "
-    "reported as a keyframe ('too few tracks left in the initialisation window; new first "
-    "keyframe'), so metrics.json counts ~30 keyframes and the .rrd draws them",
-)
 def test_no_keyframes_while_blind(world):
     scene = world[0]
     dark = [np.full((H, W), 6, np.uint8)] * 10

@@ -121,13 +121,6 @@ def test_pure_rotation_invents_no_translation(scene):
     assert all(r.state != "lost" for r in results)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vo_front/odometry.py: at 160x120 (f = 131 px) a pure rotation is accepted as an "
-    "initialisation after ~85 frames ('initialised: 60 landmarks, median ray angle 1.61 deg'):"
-    " track noise of ~1 px passes the 0.5 deg / 1.5 deg parallax gates, and a unit baseline "
-    "(translation ~1.1) is invented; 320x240 is fine",
-)
 def test_pure_rotation_low_resolution_invents_no_translation(scene):
     poses = path("rotation", 120)
     fe, _ = run(scene, poses)

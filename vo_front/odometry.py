@@ -7,10 +7,13 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
 2. before a map exists, once the rotation-compensated parallax passes a cheap gate, E +
    recoverPose (adaptive inlier threshold, Sampson refinement) against the oldest frame of the
    initialisation window that still shares enough tracks; accepted when the median ray angle
-   of the triangulated points is large enough. The first baseline is the unit of length (after
-   a loss: the previous map's speed). Every window frame is then posed by PnP (the map is
-   extended backwards for short tracks), the window is bundle-adjusted and anchored at its
-   first frame, and a few window frames join the first smoother window;
+   of the triangulated points is large enough and the essential fit explains the tracks clearly
+   better (in pixels) than a rotation-only fit does (model selection: a pure rotation with
+   noisy or drifting tracks passes degree-based gates at a short focal length). The first
+   baseline is the unit of length (after a loss: the previous map's speed). Every window
+   frame is then posed by PnP (the map is extended backwards for short tracks), the window is
+   bundle-adjusted and anchored at its first frame, and a few window frames join the first
+   smoother window;
 3. afterwards, PnP (RANSAC + LM refinement) against the landmarks gives the pose, so one scale
    is carried along the sequence; landmark reprojection and, for tracks without a landmark,
    the epipolar geometry to their first view flag more outliers. All pixel thresholds scale
@@ -22,7 +25,9 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
 5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept); turning with a
    camera centre that stays put (relative to the scene depth) is "rotation" (with too few
    landmarks the camera rotates about the keyframe centre); too few tracks / PnP inliers is
-   "lost": the last pose is kept and a new map is initialised from there.
+   "lost": the last pose is kept and a new map is initialised from there. While fewer than
+   ``min_tracks`` tracks exist (a covered lens, blank frames) nothing is initialised and no
+   keyframe is made: the state stays "lost" until tracks come back.
 
 ``trajectory()`` returns every frame's best pose: smoothed keyframes, non-keyframes as their
 relative pose to their keyframe composed onto its smoothed pose.
@@ -53,6 +58,11 @@ class OdometryConfig:
     init_gate_parallax_deg: float = 0.5  # rotation-fit residual before trying to initialise
     init_min_parallax_deg: float = 1.5  # median ray angle of the first landmarks to accept
     init_min_landmarks: int = 40  # triangulated points needed to accept an initialisation
+    # model selection: accept a translation only if the rotation-only fit's residual is this
+    # many times the essential fit's (robust sigmas in px over all matched tracks); a pure
+    # rotation gives ~1 with white noise, 2-4 with the drift of 80-120 frame long KLT tracks
+    # at 160x120; real starts measured 9 (rendered), 10 (TUM), 50 (KITTI)
+    init_min_model_ratio: float = 4.0
     init_max_frames: int = 60  # frames kept while waiting for parallax
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
     keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain
@@ -83,6 +93,7 @@ class OdometryConfig:
             "pnp_threshold_px",
             "outlier_threshold_px",
             "triangulation_max_error_px",
+            "init_min_model_ratio",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"OdometryConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -298,6 +309,14 @@ class Odometry:
     # ------------------------------------------------------------------ initialisation
     def _initialize(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         cfg = self.config
+        if inliers.sum() < cfg.min_tracks:  # blind: no keyframe, the window waits
+            pose = self._last_pose.copy()
+            self._add_frame(timestamp, pose, None)
+            msg = (
+                f"lost: {int(inliers.sum())} usable tracks of {cfg.min_tracks}; waiting for"
+                " tracks to initialise"
+            )
+            return self._result(pose, inliers, False, "lost", msg, timings)
         if self._init_kf is None:
             pose = self._last_pose.copy()
             self._add_frame(timestamp, pose, None)
@@ -347,6 +366,14 @@ class Odometry:
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
             return self._result(pose, inliers, False, "initializing", rel.message, timings)
+        sigma_e, sigma_r = self._model_sigmas(rel, n1, n2)
+        if not sigma_r > cfg.init_min_model_ratio * sigma_e:
+            state = "rotation" if _angle_deg(rot.R) > cfg.rotation_min_deg else "initializing"
+            msg = (
+                f"initializing: a rotation explains the tracks (residual sigma {sigma_r:.2f} px"
+                f" vs {sigma_e:.2f} px with a translation, ratio below {cfg.init_min_model_ratio})"
+            )
+            return self._result(pose, inliers, False, state, msg, timings)
         scale, scale_note = self._init_scale(timestamp, self._frames[ref_index].timestamp)
         T21 = rel.T  # current_T_reference
         T21[:3, 3] *= scale
@@ -449,6 +476,18 @@ class Odometry:
             if len(ib) >= cfg.min_tracks and (best is None or len(ib) > len(best[4])):
                 best = (index, rids, rnrm, ia, ib)
         return best
+
+    def _model_sigmas(self, rel, n1: np.ndarray, n2: np.ndarray) -> tuple[float, float]:
+        """Robust track-noise sigmas (px) under the essential and the rotation-only model, over
+        every finite match (no inlier selection, which would favour E): the Sampson distance is
+        ~|N(0, s^2)| (median 0.674 s), the rotation's transfer error a 2-D error with noise in
+        both views (median 1.665 s)."""
+        m = np.all(np.isfinite(n1), axis=1) & np.all(np.isfinite(n2), axis=1)
+        E = epipolar.essential_from_pose(rel.R, rel.t)
+        sampson = np.abs(epipolar.sampson_error(E, n1[m], n2[m]))
+        sigma_e = float(np.median(sampson)) * self.focal / 0.6745
+        sigma_r = float(np.median(epipolar.fit_rotation(n1[m], n2[m]).residual)) * self.focal
+        return sigma_e, sigma_r / 1.665
 
     def _restart_init(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         pose = self._last_pose.copy()
@@ -854,9 +893,12 @@ class Odometry:
         self._recent = []
         self._first_view = {}
         self._add_frame(timestamp, pose, None)
+        self._reinit_note = "reinitialising after tracking loss"
+        if inliers.sum() < self.config.min_tracks:  # blind: the first keyframe waits for tracks
+            msg = f"tracking lost: {n} usable tracks; reinitialising when tracks come back"
+            return self._result(pose, inliers, False, "lost", msg, timings)
         self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
         msg = f"tracking lost: {n} usable tracks; reinitialising from this frame"
-        self._reinit_note = "reinitialising after tracking loss"
         return self._result(pose, inliers, True, "lost", msg, timings)
 
     def _speed(self) -> float | None:
