@@ -219,15 +219,18 @@ METHODS = (
 EXTRA_METHODS = ("ours_fb",)
 
 
-def build_method(name: str, weights: str | None = None) -> Method:
-    """The method called ``name`` (see ``METHODS``); MethodUnavailable if it cannot run here."""
+def build_method(name: str, weights: str | None = None, **ours) -> Method:
+    """The method called ``name`` (see ``METHODS``); MethodUnavailable if it cannot run here.
+
+    ``ours`` overrides fields of the learned tracker's config (e.g. ``min_confidence``)."""
     if name in ("ours_coarse", "ours_fine", "ours_fb"):
         from tracker.errors import TrackerError
         from tracker.registry import create_tracker
 
         fine, fb = name != "ours_coarse", name == "ours_fb"
         try:
-            tracker = create_tracker("transformer", weights=weights, use_fine=fine, fb_check=fb)
+            settings = {"use_fine": fine, "fb_check": fb, **ours}
+            tracker = create_tracker("transformer", weights=weights, **settings)
         except (TrackerError, OSError) as exc:
             raise MethodUnavailable(f"learned tracker does not load: {exc}") from exc
         return TrackerMethod(name, tracker)

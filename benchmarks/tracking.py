@@ -362,6 +362,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--queries", type=int, default=512, help="query points per pair")
     ap.add_argument("--query-source", default="xfeat", choices=("xfeat", "shi_tomasi"))
     ap.add_argument("--weights", default=None, help="learned tracker checkpoint (default: shipped)")
+    ap.add_argument(
+        "--ours-config",
+        type=json.loads,
+        default={},
+        help='JSON overrides of the learned tracker config, e.g. {"min_confidence": 0.3}',
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     return ap.parse_args(argv)
 
@@ -404,7 +410,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
             known = ", ".join(METHODS + EXTRA_METHODS)
             raise SystemExit(f"--methods: unknown method {name!r}; use {known}")
         try:
-            methods[name] = build_method(name, weights=args.weights)
+            methods[name] = build_method(name, weights=args.weights, **args.ours_config)
         except MethodUnavailable as exc:
             skipped[name] = str(exc)
             print(f"skipping {name}: {exc}")
@@ -432,6 +438,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
             "queries": args.queries,
             "query_source": queries.source,
             "weights": args.weights or "shipped tracker/weights/tracker.pt",
+            "ours_config": args.ours_config,
             "levels": {n: asdict(SYNTHETIC_LEVELS[n]) for n in names},
             "pairs": [str(d) for d in pair_dirs],
             "cpu": platform.processor() or platform.machine(),
