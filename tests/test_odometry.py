@@ -194,6 +194,29 @@ def test_lost_tracking_reinitialises_and_keeps_every_frame():
     assert steps[28:40].max() < 5 * np.median(steps[5:28]) + 1e-9
 
 
+def test_blind_frames_make_no_keyframes_and_tracking_comes_back():
+    """A covered lens (no tracks) before and after the map: "lost", no keyframe, the last pose;
+    a map is initialised again once tracks are back."""
+    poses = _motion("orbit", 60)
+    frames = make_tracks(poses, seed=5)
+    empty = (np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros((0, 2)))
+    blind = [*range(0, 3), *range(25, 35)]
+    for i in blind:
+        frames[i] = (frames[i][0], *empty)
+    frames = frames[:35] + [(ts, ids + 10**6, px, n) for ts, ids, px, n in frames[35:]]
+    odo, results = run(frames)
+    for i in blind:
+        r = results[i]
+        assert r.state == "lost" and "lost" in r.message and not r.is_keyframe, (i, r.message)
+    assert np.allclose(results[2].pose, np.eye(4))
+    for i in range(26, 35):
+        np.testing.assert_allclose(results[i].pose, results[24].pose)
+    assert results[3].is_keyframe and results[3].state == "initializing"
+    assert results[24].state == "tracking" and results[35].is_keyframe
+    assert results[-1].state == "tracking"
+    assert np.all(np.isfinite(odo.trajectory().poses))
+
+
 @pytest.mark.slow
 def test_long_turn_then_reinitialised_map_keeps_the_scale():
     """Translate, turn in place until every landmark is gone, translate again."""

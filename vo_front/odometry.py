@@ -449,8 +449,8 @@ class Odometry:
         self._pending = []
         self._initialized = True
         msg = (
-            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg"
-            f"{scale_note}{smsg}"
+            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg,"
+            f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
         )
         self._reinit_note = ""
         return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
