@@ -1,6 +1,6 @@
 """VO benchmark: the learned tracker vs KLT through the same front-end, on real and rendered data.
 
-    python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300]
+    python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
@@ -53,12 +53,15 @@ def render_cached(cache: Path, profile: str, frames: int, size: tuple[int, int],
     return path
 
 
-def run_one(seq: Path, tracker: str, out: Path, max_frames: int | None) -> dict:
+def run_one(
+    seq: Path, tracker: str, out: Path, max_frames: int | None, tracking: str = "auto"
+) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
 
     args = cli.build_parser().parse_args(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
+        + ["--tracking", tracking]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
     )
     m = cli.run(args)
@@ -130,6 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profiles", default=",".join(PROFILES), help="rendered profiles")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-frames", type=int, default=None, help="cap frames per run")
+    p.add_argument(
+        "--tracking",
+        choices=("auto", "anchored", "chained"),
+        default="auto",
+        help="front-end tracking mode (auto: anchored for the learned tracker, chained for KLT)",
+    )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
     p.add_argument("--json", type=Path, default=None, help="write all metrics here")
@@ -158,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         for tr in trackers:
             t0 = time.perf_counter()
             try:
-                row = run_one(seq, tr, args.out / f"{seq.name}__{tr}", args.max_frames)
+                out = args.out / f"{seq.name}__{tr}"
+                row = run_one(seq, tr, out, args.max_frames, args.tracking)
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
             rows.append(row)

@@ -1,7 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
-    vo-front [SEQ] [--tracker transformer|klt] [--max-frames N] [--no-rerun]
-             [--out DIR] [--overwrite] [--quiet]
+    vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
+             [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
 synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
@@ -81,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("transformer", "klt"),
         default="transformer",
         help="keypoint tracker (default: transformer, the learned tracker)",
+    )
+    p.add_argument(
+        "--tracking",
+        choices=("auto", "anchored", "chained"),
+        default="auto",
+        help="move tracks from an anchor frame (anchored) or frame to frame (chained); "
+        "auto = anchored for the learned tracker, chained for KLT",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
@@ -194,7 +201,8 @@ def run(args: argparse.Namespace) -> dict:
         seq = open_sequence(seq_path, gt_mode=args.gt_mode)  # fail before touching --out
         _check_out(out, args.overwrite)
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
-    frontend = Frontend(seq.camera, FrontendConfig(tracker=args.tracker))
+    anchored = {"auto": None, "anchored": True, "chained": False}[args.tracking]
+    frontend = Frontend(seq.camera, FrontendConfig(tracker=args.tracker, anchored=anchored))
 
     name = Path(seq_path).resolve().name
     metrics = MetricsWriter(
@@ -202,6 +210,7 @@ def run(args: argparse.Namespace) -> dict:
         extra={
             "sequence": str(Path(seq_path).resolve()),
             "tracker": args.tracker,
+            "tracking": "anchored" if frontend.anchored else "chained",
             "sequence_frames": len(seq),
         },
     )
