@@ -19,6 +19,7 @@ import json
 import platform
 import sys
 import time
+import traceback
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
                 row = run_one(seq, tr, out, args.max_frames, args.tracking)
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
+            except Exception as exc:  # a bug in one run: record it, run the others
+                traceback.print_exc()
+                row = {"sequence": seq.name, "tracker": tr, "error": f"{type(exc).__name__}: {exc}"}
             rows.append(row)
             print(
                 f"{seq.name} / {tr}: {time.perf_counter() - t0:.0f} s, "
