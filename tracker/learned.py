@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import importlib.resources
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from tracker.base import (
 from tracker.checkpoint import load_checkpoint, load_state
 from tracker.errors import CheckpointError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
+from tracker.refine import RefineConfig, refine_positions
 
 
 def shipped_weights() -> Path:
@@ -40,6 +41,10 @@ class LearnedConfig:
     min_confidence: float = 0.1  # 3x3 probability mass below this -> LOW_CONFIDENCE
     ocl_threshold: float | None = None  # OCL if p(OCL) >= this; None = OCL token is the argmax
     use_fine: bool | None = None  # sub-pixel fine stage; None = as the checkpoint recommends
+    # photometric Lucas-Kanade polish of each tracked position (tracker.refine); it moves a
+    # point at most refine.max_shift px, so the learned cell / OCL decision stands
+    photometric_refine: bool = True
+    refine: RefineConfig = field(default_factory=RefineConfig)
     fb_check: bool = False  # track predictions back to image 1 (forward-backward check)
     fb_threshold: float = 4.0  # px: larger return error -> FB_FAILED
     # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
@@ -172,6 +177,11 @@ class LearnedTracker(Tracker):
         st[conf < self.config.min_confidence] = TrackStatus.LOW_CONFIDENCE
         st[~inside_image(pos, cur.shape)] = TrackStatus.OCCLUDED
         st[is_ocl] = TrackStatus.OCCLUDED
+        if self.config.photometric_refine:
+            ok = np.flatnonzero(st == TrackStatus.TRACKED)
+            pos[ok], _ = refine_positions(
+                prev.image, pts[idx[ok]], cur.image, pos[ok], self.config.refine
+            )
         if self.config.fb_check:
             ok = np.flatnonzero(st == TrackStatus.TRACKED)
             if len(ok):
