@@ -112,6 +112,7 @@ class StageClock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
         self.cpu_ms: dict[str, float] = {}
+        self.calls: dict[str, int] = {}  # over the whole run
 
     def wrap(self, owner, attr: str, stage: str) -> None:
         import torch
@@ -124,6 +125,7 @@ class StageClock:
                 out = inner(*args, **kwargs)
             self.ms[stage] = self.ms.get(stage, 0.0) + (time.perf_counter() - t) * 1e3
             self.cpu_ms[stage] = self.cpu_ms.get(stage, 0.0) + (time.process_time() - c) * 1e3
+            self.calls[stage] = self.calls.get(stage, 0) + 1
             return out
 
         setattr(owner, attr, timed)
@@ -186,6 +188,7 @@ def run_method(
     threads: int | None = 1,
     log: bool = True,
     torch_profile: Path | None = None,
+    anchored: bool | None = None,
 ) -> dict:
     """Run the front-end with tracker ``name`` over the first ``warmup + frames`` frames."""
     import torch
@@ -206,7 +209,9 @@ def run_method(
     instrument(tracker, clock)
     fe = Frontend(
         seq.camera,
-        FrontendConfig(tracker=name, redetect=RedetectConfig(target_tracks=tracks)),
+        FrontendConfig(
+            tracker=name, redetect=RedetectConfig(target_tracks=tracks), anchored=anchored
+        ),
         tracker=tracker,
     )
     tmp = tempfile.TemporaryDirectory(prefix="speed_")
@@ -231,6 +236,8 @@ def run_method(
             prof.__enter__()
         c0 = time.process_time()
         clock.take()
+        if i == warmup:
+            clock.calls = {}
         result = fe.process(image, frame.timestamp)
         t = time.perf_counter()
         if logger is not None:
@@ -273,6 +280,10 @@ def run_method(
         "stages_ms_median": med,
         "stages_ms_mean": mean,
         "tracker_cpu_ms_median": summarize(tracker_cpu)[0],
+        "tracker_calls_per_frame": {
+            k: round(v / max(len(stages), 1), 3) for k, v in sorted(clock.calls.items())
+        },
+        "anchored": bool(getattr(fe, "anchored", False)),
         "states": states,
         "rrd_bytes": rrd_bytes,
         "torch_threads": torch.get_num_threads(),
@@ -281,6 +292,16 @@ def run_method(
 
 
 # --------------------------------------------------------------------------- report
+
+
+def git_state() -> dict:
+    """Commit of the working tree and whether tracked files differ from it."""
+
+    def git(*a: str) -> str:
+        r = subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True)
+        return r.stdout.strip() if r.returncode == 0 else ""
+
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "-uno"))}
 
 
 def machine_info() -> dict:
@@ -382,6 +403,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         "its first frames, so they see the same images as the full run",
     )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "speed_cache")
+    p.add_argument(
+        "--anchored",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="the front-end's anchored tracking (auto = its default: on except for KLT)",
+    )
     p.add_argument("--no-log", action="store_true", help="no RerunLogger attached")
     p.add_argument("--in-process", action="store_true", help="all methods in this process")
     p.add_argument("--torch-profile", type=Path, default=None, help="write torch.profiler table")
@@ -444,6 +471,7 @@ def main(argv=None) -> int:
             results[name] = run_method(
                 name, seq, args.frames, args.warmup, args.tracks, threads,
                 log=not args.no_log, torch_profile=args.torch_profile,
+                anchored={"auto": None, "on": True, "off": False}[args.anchored],
             )  # fmt: skip
         else:
             results[name] = _child(args, name, _pass_through(argv))
@@ -457,6 +485,7 @@ def main(argv=None) -> int:
         "rerun_logging": not args.no_log,
         "in_process": bool(args.in_process),
         "machine": info,
+        "git": git_state(),
         "load_average_end": [round(x, 2) for x in os.getloadavg()],
         "methods": results,
         "targets": targets(results),

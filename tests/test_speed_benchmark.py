@@ -34,6 +34,7 @@ def _check_method(r: dict, frames: int) -> None:
     assert r["stages_ms_mean"]["frame"] == pytest.approx(r["ms_mean"], rel=0.01)
     assert r["tracks_median"] > 0
     assert {"tracker.prepare", "tracker.track"} <= set(r["tracker_cpu_ms_median"])
+    assert r["tracker_calls_per_frame"]["tracker.prepare"] == 1.0
 
 
 def test_speed_klt_tiny_in_process(tmp_path, capsys):
@@ -45,6 +46,7 @@ def test_speed_klt_tiny_in_process(tmp_path, capsys):
         report["machine"]
     )
     assert report["size"] == [96, 64] and report["rerun_logging"] is True
+    assert set(report["git"]) == {"commit", "dirty"}
     assert set(report["methods"]) == {"klt"}
     r = report["methods"]["klt"]
     _check_method(r, 6)
