@@ -136,7 +136,10 @@ def test_determinism_and_worker_split(photo_root: Path) -> None:
         np.testing.assert_array_equal(sa[key], sb[key])
     assert not np.array_equal(sa["points1"], sc["points1"])
     single = [s["points1"] for s in a]
-    loader = torch.utils.data.DataLoader(a, batch_size=None, num_workers=2)
+    # spawn, not fork: a forked worker can deadlock on locks cv2/torch threads held in the parent
+    loader = torch.utils.data.DataLoader(
+        a, batch_size=None, num_workers=2, multiprocessing_context="spawn"
+    )
     multi = [s["points1"] for s in loader]
     assert len(single) == len(multi) == 6
     for x, y in zip(single, multi, strict=True):

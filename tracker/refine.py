@@ -43,7 +43,7 @@ def refine_positions(
     refined = np.array(predicted, dtype=np.float32, copy=True).reshape(-1, 2)
     n = len(refined)
     accepted = np.zeros(n, bool)
-    if n == 0:
+    if n == 0 or image1.shape[:2] != image2.shape[:2]:  # LK needs one image size
         return refined, accepted
     p1 = np.ascontiguousarray(points1, dtype=np.float32).reshape(-1, 1, 2)
     p2 = refined.reshape(-1, 1, 2).copy()
