@@ -172,7 +172,11 @@ def _progress(total: int, quiet: bool):
         from tqdm import tqdm
     except ImportError:  # tqdm is optional; run without a bar
         return None
-    return tqdm(total=total, unit="frame", dynamic_ncols=True, file=sys.stderr)
+    # redraw at most every 5 s into a log file or pipe, so it does not flood it
+    interval = 0.1 if sys.stderr.isatty() else 5.0
+    return tqdm(
+        total=total, unit="frame", dynamic_ncols=True, file=sys.stderr, mininterval=interval
+    )
 
 
 def run(args: argparse.Namespace) -> dict:
