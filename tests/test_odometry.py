@@ -402,3 +402,64 @@ def test_real_sequences_with_klt(name, bound_m):
     est, gt = _klt_run(path)
     assert len(est) == len(gt) and np.all(np.isfinite(est.poses))
     assert ate_rmse(est, gt) < bound_m
+
+
+def _stationary_then_moving(n_still: int, n_move: int, kept_from_first: int = 40):
+    """Camera still for ``n_still`` frames, then sideways; all but ``kept_from_first`` tracks of
+    frame 0 are replaced from frame 1 on, so the first keyframe shares too few tracks to be the
+    initialisation reference and the oldest frame of the waiting window is chosen instead."""
+    x = 0.15 * np.maximum(0, np.arange(n_still + n_move) - n_still)
+    poses = np.stack([_pose(np.array([xi, 0.0, 0.0]), 0.0) for xi in x])
+    frames = make_tracks(poses, seed=6, end_prob=0.0)
+    replaced = frames[0][1][kept_from_first:]
+    out = frames[:1]
+    for ts, ids, px, n in frames[1:]:
+        out.append((ts, np.where(np.isin(ids, replaced), ids + 10**6, ids), px, n))
+    return poses, out
+
+
+def test_full_initialisation_window_keeps_its_reference_frame():
+    """Regression (KeyError in _resolve_window at frame 196 / reference 136 on the rendered
+    handheld sequence): with the waiting window full, the reference chosen for a frame was its
+    oldest frame, which the frame's own append then pushed out of the window."""
+    cfg = OdometryConfig(init_max_frames=5)
+    poses, frames = _stationary_then_moving(12, 14)
+    odo, results = run(frames, cfg)
+    assert all(r.state == "stationary" for r in results[2:12]), [r.message for r in results]
+    first_map = next(i for i, r in enumerate(results) if r.message.startswith("initialised"))
+    assert first_map > 12 and results[-1].state == "tracking"
+    assert not any("internal error" in r.message for r in results)
+    est, gt = odo.trajectory(), gt_traj(poses)
+    assert len(est) == len(frames) and np.all(np.isfinite(est.poses))
+    sl = slice(first_map - cfg.init_max_frames + 1, len(frames))
+    assert ate_rmse(est[sl], gt[sl]) < 0.05 * path_length(gt)
+
+
+def test_internal_error_resets_to_lost_instead_of_raising(monkeypatch):
+    """Last line of defence: an internal KeyError/IndexError never escapes update(); the frame
+    is "lost" with a message, keeps the last pose, and the odometry initialises again."""
+    poses = _motion("orbit", 50)
+    frames = make_tracks(poses, seed=7)
+    odo = Odometry(CAM)
+    results = [odo.update(*f) for f in frames[:20]]
+    assert results[-1].state == "tracking"
+    original = Odometry._track
+
+    before = odo.trajectory().poses
+
+    def broken(self, index, timestamp, ids, nrm, inliers, timings):
+        self._add_frame(timestamp, np.eye(4), None)  # leaves a half-made frame behind
+        self._new_keyframe(index - 5, np.eye(4), ids, nrm)  # and a keyframe of an older frame
+        raise KeyError(12345)
+
+    monkeypatch.setattr(Odometry, "_track", broken)
+    r = odo.update(*frames[20])
+    assert r.state == "lost" and "internal error" in r.message and "KeyError" in r.message
+    np.testing.assert_allclose(r.pose, results[-1].pose)
+    monkeypatch.setattr(Odometry, "_track", original)
+    results += [r] + [odo.update(*f) for f in frames[21:]]
+    assert results[-1].state == "tracking"
+    assert any(x.message.startswith("initialised") for x in results[21:])
+    est = odo.trajectory()
+    assert len(est) == 50 and np.all(np.isfinite(est.poses))
+    np.testing.assert_allclose(est.poses[15], before[15], atol=0.05)  # untouched by the reset

@@ -27,7 +27,9 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
    landmarks the camera rotates about the keyframe centre); too few tracks / PnP inliers is
    "lost": the last pose is kept and a new map is initialised from there. While fewer than
    ``min_tracks`` tracks exist (a covered lens, blank frames) nothing is initialised and no
-   keyframe is made: the state stays "lost" until tracks come back.
+   keyframe is made: the state stays "lost" until tracks come back. Last line of defence: an
+   internal KeyError/IndexError (a bug) never escapes ``update``; what the frame added is
+   undone and it is "lost" with an "internal error" message, as after a tracking loss.
 
 ``trajectory()`` returns every frame's best pose: smoothed keyframes, non-keyframes as their
 relative pose to their keyframe composed onto its smoothed pose.
@@ -101,6 +103,10 @@ class OdometryConfig:
             raise ValueError(
                 "OdometryConfig: min_pnp_points must be >= 6 and min_tracks, init_min_landmarks"
                 f" >= 5; got {self.min_pnp_points}, {self.min_tracks}, {self.init_min_landmarks}"
+            )
+        if self.init_max_frames < 1:
+            raise ValueError(
+                f"OdometryConfig.init_max_frames must be >= 1, got {self.init_max_frames}"
             )
 
 
@@ -211,11 +217,14 @@ class Odometry:
                     bad = ~(np.abs(err) * self.focal < self.config.epipolar_outlier_px * self._k)
                     inliers[ib[bad]] = False
             timings["essential"] = 1e3 * (time.perf_counter() - tic)
-        index = len(self._frames)
-        if not self._initialized:
-            result = self._initialize(index, timestamp, ids, nrm, inliers, timings)
-        else:
-            result = self._track(index, timestamp, ids, nrm, inliers, timings)
+        index, next_kf = len(self._frames), self._next_kf
+        try:
+            if not self._initialized:
+                result = self._initialize(index, timestamp, ids, nrm, inliers.copy(), timings)
+            else:
+                result = self._track(index, timestamp, ids, nrm, inliers.copy(), timings)
+        except (KeyError, IndexError) as exc:  # last line of defence: never crash on a frame
+            result = self._reset_after_error(index, next_kf, timestamp, ids, nrm, inliers, exc)
         self._prev = (ids[result.inliers], nrm[result.inliers])
         self._last_pose = result.pose
         timings["total"] = 1e3 * (time.perf_counter() - t0)
@@ -323,6 +332,11 @@ class Odometry:
             self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
             note = self._reinit_note or "first keyframe; waiting for parallax"
             return self._result(pose, inliers, True, "initializing", note, timings)
+        # the window holds at most init_max_frames frames, this one included: trim it before
+        # the reference is chosen, so the reference (and every frame it is posed with) stays
+        # in the window until the map is built from it
+        keep = cfg.init_max_frames - 1
+        self._pending = self._pending[len(self._pending) - keep :] if keep else []
         ref = self._init_reference(ids, inliers)
         if ref is None:
             return self._restart_init(index, timestamp, ids, nrm, inliers, timings)
@@ -338,7 +352,6 @@ class Odometry:
             pose[:3, :3] = ref_pose[:3, :3] @ rot.R.T
         self._add_frame(timestamp, pose, None)
         self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
-        self._pending = self._pending[-cfg.init_max_frames :]
         parallax_deg = np.rad2deg(residual / self.focal)
         if parallax_deg < cfg.init_gate_parallax_deg:
             state, what = "initializing", "too little parallax"
@@ -900,6 +913,27 @@ class Odometry:
         self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
         msg = f"tracking lost: {n} usable tracks; reinitialising from this frame"
         return self._result(pose, inliers, True, "lost", msg, timings)
+
+    def _reset_after_error(
+        self, index, next_kf, timestamp, ids, nrm, inliers, exc: Exception
+    ) -> OdometryResult:
+        """An internal inconsistency (a bug) hit frame ``index``: undo the frames and keyframes
+        (keys from ``next_kf`` on) it added, drop the map and reinitialise from the last pose,
+        as after a tracking loss."""
+        del self._frames[index:]
+        for key in [k for k in self._keyframes if k >= next_kf]:
+            del self._keyframes[key]
+        self._next_kf = next_kf
+        for f in self._frames:  # no frame may refer to a dropped keyframe
+            if f.keyframe is not None and f.keyframe not in self._keyframes:
+                f.keyframe = None
+            if f.ref is not None and f.ref not in self._keyframes:
+                f.ref, f.rel = None, None
+        result = self._lost(index, timestamp, ids, nrm, inliers, {}, int(inliers.sum()))
+        result.message = (
+            f"internal error ({type(exc).__name__}: {exc}), odometry reset; {result.message}"
+        )
+        return result
 
     def _speed(self) -> float | None:
         """Median map units per second of the last keyframe steps made while translating."""
