@@ -39,6 +39,7 @@ from tracker.base import (
     check_points,
     inside_image,
     select_spread,
+    with_overrides,
 )
 from tracker.errors import TrackerError, TrackerInputError
 
@@ -78,11 +79,7 @@ class XFeatLighterGlueTracker(Tracker):
     name = "xfeat_lighterglue"
 
     def __init__(self, config: MatcherConfig | None = None, **overrides) -> None:
-        config = config or MatcherConfig()
-        for key, value in overrides.items():
-            if not hasattr(config, key):
-                raise TrackerInputError(f"MatcherConfig has no field {key!r}")
-            setattr(config, key, value)
+        config = with_overrides(config or MatcherConfig(), overrides)
         self.config = config
         if config.num_threads:
             torch.set_num_threads(int(config.num_threads))

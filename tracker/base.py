@@ -7,9 +7,10 @@ integer coordinates). Images are grey ``uint8 (H, W)``.
 from __future__ import annotations
 
 import abc
+import dataclasses
 import enum
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -98,6 +99,17 @@ class Tracker(abc.ABC):
 
 
 # --------------------------------------------------------------------------- input checks
+
+
+ConfigT = TypeVar("ConfigT")
+
+
+def with_overrides(config: ConfigT, overrides: dict) -> ConfigT:
+    """A copy of a config dataclass with keyword overrides (TrackerInputError on a typo)."""
+    for key in overrides:
+        if not hasattr(config, key):
+            raise TrackerInputError(f"{type(config).__name__} has no field {key!r}")
+    return dataclasses.replace(config, **overrides)
 
 
 def check_image(image: np.ndarray, argument: str = "image") -> np.ndarray:

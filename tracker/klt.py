@@ -22,6 +22,7 @@ from tracker.base import (
     check_points,
     inside_image,
     select_spread,
+    with_overrides,
 )
 from tracker.errors import TrackerInputError
 
@@ -55,11 +56,7 @@ class KLTTracker(Tracker):
     name = "klt"
 
     def __init__(self, config: KLTConfig | None = None, **overrides) -> None:
-        config = config or KLTConfig()
-        for key, value in overrides.items():
-            if not hasattr(config, key):
-                raise TrackerInputError(f"KLTConfig has no field {key!r}")
-            setattr(config, key, value)
+        config = with_overrides(config or KLTConfig(), overrides)
         if config.win_size < 3 or config.max_level < 0:
             raise TrackerInputError("KLTConfig: win_size must be >= 3 and max_level >= 0")
         self.config = config

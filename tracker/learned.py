@@ -21,6 +21,7 @@ from tracker.base import (
     check_points,
     inside_image,
     select_spread,
+    with_overrides,
 )
 from tracker.checkpoint import load_checkpoint, load_state
 from tracker.errors import CheckpointError, TrackerInputError
@@ -89,11 +90,7 @@ class LearnedTracker(Tracker):
     name = "transformer"
 
     def __init__(self, config: LearnedConfig | None = None, **overrides) -> None:
-        config = config or LearnedConfig()
-        for key, value in overrides.items():
-            if not hasattr(config, key):
-                raise TrackerInputError(f"LearnedConfig has no field {key!r}")
-            setattr(config, key, value)
+        config = with_overrides(config or LearnedConfig(), overrides)
         self.config = config
         if config.num_threads:
             torch.set_num_threads(int(config.num_threads))
