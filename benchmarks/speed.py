@@ -239,11 +239,12 @@ def run_method(
         if i == warmup:
             clock.calls = {}
         result = fe.process(image, frame.timestamp)
-        t = time.perf_counter()
+        log_ms = 0.0
         if logger is not None:
+            t = time.perf_counter()
             with torch.profiler.record_function("logging"):
                 logger.on_frame(result, frame.gt_pose)
-        log_ms = (time.perf_counter() - t) * 1e3
+            log_ms = (time.perf_counter() - t) * 1e3
         c1 = time.process_time()
         if i < warmup:
             continue
