@@ -242,18 +242,6 @@ class PinholeCamera(Camera):
 
     model = "pinhole"
 
-    def __init__(
-        self,
-        width: int,
-        height: int,
-        fx: float,
-        fy: float,
-        cx: float,
-        cy: float,
-        distortion: np.ndarray | list | tuple = (),
-    ) -> None:
-        super().__init__(width, height, fx, fy, cx, cy, distortion)
-
     def _check_distortion(self, d: np.ndarray | list | tuple) -> np.ndarray:
         arr = super()._check_distortion(d)
         if arr.size and np.any(arr != 0):

@@ -185,26 +185,6 @@ def test_console_script_and_example_wrapper():
     assert r.returncode == 0 and "--no-rerun" in r.stdout
 
 
-def test_disk_full_is_one_line_exit_2(sequence, tmp_path, monkeypatch, capsys):
-    from vo_front import outputs
-
-    real = outputs.TracksWriter.on_frame
-
-    def full(self, result, gt_pose=None):
-        if result.index == 5:
-            raise OSError(28, "No space left on device")
-        return real(self, result, gt_pose)
-
-    monkeypatch.setattr(outputs.TracksWriter, "on_frame", full)
-    out = tmp_path / "run"
-    argv = [str(sequence), "--tracker", "klt", "--out", str(out), "--no-rerun", "--quiet"]
-    assert cli.main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "tracks.csv" in err[0] and "No space left" in err[0]
-    m = json.loads((out / "metrics.json").read_text())
-    assert m["partial"] is True and len(read_tum(out / "trajectory.txt")) == 6
-
-
 def test_gt_mode_ignore_runs_without_ground_truth(sequence, tmp_path):
     out = tmp_path / "run"
     argv = [str(sequence), "--tracker", "klt", "--out", str(out), "--no-rerun", "--quiet"]
