@@ -47,8 +47,10 @@ class LearnedConfig:
     # point at most refine.max_shift px, so the learned cell / OCL decision stands
     photometric_refine: bool = True
     refine: RefineConfig = field(default_factory=RefineConfig)
-    fb_check: bool = False  # track predictions back to image 1 (forward-backward check)
-    fb_threshold: float = 4.0  # px: larger return error -> FB_FAILED
+    # forward-backward check: track the predictions back to image 1 (coarse stage only)
+    # and reject points that return farther than fb_threshold px from where they started
+    fb_check: bool = False
+    fb_threshold: float = 4.0
     # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
     # 10x slower under load here. None = leave torch's setting.
     num_threads: int | None = 1
@@ -143,11 +145,11 @@ class LearnedTracker(Tracker):
         return f.fine_map
 
     @torch.inference_mode()
-    def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures):
+    def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures, fine: bool = True):
         p = torch.from_numpy(pts)[None]
         out = self.model.forward_coarse(a.feats, p, b.feats)
         pos = out["coarse"]
-        if self.use_fine:
+        if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))
             pos = self.model.refine(out, a.fine, p, b.fine, maps=maps)
         return (
@@ -183,9 +185,11 @@ class LearnedTracker(Tracker):
         if self.config.fb_check:
             ok = np.flatnonzero(st == TrackStatus.TRACKED)
             if len(ok):
-                back, _, back_ocl = self._run(cur, pos[ok], prev)
+                # The return trip's OCL decision is not used: it also rejected points
+                # that came back to their start (MODEL_CARD.md, forward-backward check).
+                back, _, _ = self._run(cur, pos[ok], prev, fine=False)
                 err = np.linalg.norm(back - pts[idx[ok]], axis=1)
-                failed = back_ocl | ~(err <= self.config.fb_threshold)
+                failed = ~(err <= self.config.fb_threshold)
                 st[ok[failed]] = TrackStatus.FB_FAILED
         out_pts[idx] = pos
         status[idx] = st
