@@ -63,14 +63,7 @@ SYNTHETIC_LEVELS = {
     "hard": LEVELS["hard"],
     "illum": LEVELS["illumination"],
 }
-DEFAULT_METHODS = (
-    "ours_coarse",
-    "ours_fine",
-    "klt",
-    "xfeat_mnn",
-    "xfeat_lighterglue",
-    "aliked_lightglue",
-)
+DEFAULT_METHODS = METHODS
 THRESHOLDS = (6.0, 3.0, 1.0)
 
 

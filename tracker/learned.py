@@ -48,9 +48,10 @@ class LearnedConfig:
     photometric_refine: bool = True
     refine: RefineConfig = field(default_factory=RefineConfig)
     # forward-backward check: track the predictions back to image 1 (coarse stage only)
-    # and reject points that return farther than fb_threshold px from where they started
-    fb_check: bool = False
-    fb_threshold: float = 4.0
+    # and reject points that return farther than fb_threshold px from where they started.
+    # 12 px maximised correct - wrong points on bsds_train (a training split; MODEL_CARD.md)
+    fb_check: bool = True
+    fb_threshold: float = 12.0
     # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
     # 10x slower under load here. None = leave torch's setting.
     num_threads: int | None = 1
@@ -147,7 +148,7 @@ class LearnedTracker(Tracker):
     @torch.inference_mode()
     def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures, fine: bool = True):
         p = torch.from_numpy(pts)[None]
-        out = self.model.forward_coarse(a.feats, p, b.feats)
+        out = self.model.forward_coarse(a.feats, p, b.feats, with_log_prob=False)
         pos = out["coarse"]
         if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))
