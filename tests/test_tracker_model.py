@@ -7,7 +7,13 @@ import torch
 import torch.nn.functional as F
 
 from tracker.attention import EncoderLayer, linear_attention, quadratic_attention
-from tracker.model import TransformerTracker, cell_centres, coarse_positions, sample_map
+from tracker.model import (
+    TransformerTracker,
+    cell_centres,
+    coarse_decision,
+    coarse_log_prob,
+    sample_map,
+)
 from tracker.train import coarse_losses, soft_cell_targets
 
 
@@ -82,9 +88,79 @@ def test_coarse_soft_argmax_is_weighted_mean_of_3x3():
     prob = torch.zeros(1, 1, 12)  # 3 x 4 grid
     prob[0, 0, 5] = 0.6  # cell (1, 1)
     prob[0, 0, 6] = 0.4  # cell (1, 2)
-    pos, mass = coarse_positions(prob, 3, 4)
-    assert torch.allclose(pos[0, 0], torch.tensor([11.5 + 0.4 * 8, 11.5]))
-    assert math.isclose(float(mass), 1.0, rel_tol=1e-6)
+    out = coarse_decision(prob.log(), torch.full((1, 1), -math.inf), 3, 4)
+    assert torch.allclose(out["coarse"][0, 0], torch.tensor([11.5 + 0.4 * 8, 11.5]))
+    assert math.isclose(float(out["confidence"]), 1.0, rel_tol=1e-6)
+    assert float(out["p_ocl"]) == 0.0 and not out["is_ocl"].any()
+
+
+def reference_decision(log_prob: torch.Tensor, h: int, w: int) -> dict[str, torch.Tensor]:
+    """The decision computed from the full probability matrix (the pre-inference-head code)."""
+    prob = log_prob.exp()
+    cells = prob[..., :-1]
+    best = cells.argmax(dim=-1)
+    by, bx = best // w, best % w
+    d = torch.tensor([-1, 0, 1])
+    ny = (by[..., None, None] + d[:, None]).expand(*best.shape, 3, 3)
+    nx = (bx[..., None, None] + d[None, :]).expand(*best.shape, 3, 3)
+    valid = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+    idx = (ny.clamp(0, h - 1) * w + nx.clamp(0, w - 1)).flatten(-2)
+    wgt = cells.gather(-1, idx) * valid.flatten(-2)
+    mass = wgt.sum(-1)
+    centres = torch.stack([nx, ny], -1).flatten(-3, -2).float() * 8 + 3.5
+    pos = (wgt[..., None] * centres).sum(-2) / mass.clamp_min(1e-12)[..., None]
+    is_ocl = prob[..., -1] >= cells.max(dim=-1).values
+    return {"coarse": pos, "confidence": mass, "p_ocl": prob[..., -1], "is_ocl": is_ocl}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_inference_head_equals_the_full_softmax(seed):
+    g = torch.Generator().manual_seed(seed)
+    h, w = 6, 9
+    cells = torch.randn(2, 40, h * w, generator=g) * 8  # logits of a trained temperature
+    cells[0, :5, 10] += 30  # confident queries, one on the border cell 0
+    cells[0, 5, 0] += 30
+    ocl = torch.randn(2, 40, generator=g) * 8
+    ocl[1, :10] += 40  # queries whose OCL token wins
+    got = coarse_decision(cells, ocl, h, w)
+    ref = reference_decision(coarse_log_prob(cells, ocl), h, w)
+    assert torch.allclose(got["coarse"], ref["coarse"], atol=1e-4)  # px
+    assert torch.allclose(got["confidence"], ref["confidence"], atol=1e-5)
+    assert torch.allclose(got["p_ocl"], ref["p_ocl"], atol=1e-5)
+    assert torch.equal(got["is_ocl"], ref["is_ocl"]) and got["is_ocl"][1, :10].all()
+
+
+def test_inference_head_gradients_equal_the_full_softmax():
+    """Training backpropagates the position loss through the head: same gradients."""
+    g = torch.Generator().manual_seed(3)
+    cells = (torch.randn(1, 20, 24, generator=g) * 5).requires_grad_()
+    ocl = (torch.randn(1, 20, generator=g) * 5).requires_grad_()
+    grads = []
+    for fn in (
+        lambda: coarse_decision(cells, ocl, 4, 6),
+        lambda: reference_decision(coarse_log_prob(cells, ocl), 4, 6),
+    ):
+        out = fn()
+        loss = out["coarse"].sum() + 10 * out["confidence"].sum() + out["p_ocl"].sum()
+        grads.append(torch.autograd.grad(loss, (cells, ocl)))
+    for a, b in zip(*grads, strict=True):
+        assert torch.allclose(a, b, atol=1e-5)
+
+
+def test_match_coarse_with_and_without_log_prob_agree():
+    torch.manual_seed(0)
+    model = TransformerTracker({"identity_init": False}).eval()
+    f1, f2 = torch.randn(1, 64, 5, 7), torch.randn(1, 64, 5, 7)
+    pts = torch.rand(1, 30, 2) * 40
+    with torch.no_grad():
+        train = model.forward_coarse(f1, pts, f2)
+        infer = model.match_coarse(F.normalize(f1, dim=1), pts, F.normalize(f2, dim=1))
+    assert "log_prob" not in infer and train["log_prob"].shape == (1, 30, 36)
+    ref = reference_decision(train["log_prob"], 5, 7)
+    for key in ("coarse", "confidence", "p_ocl"):
+        assert torch.allclose(infer[key], ref[key], atol=1e-4), key
+        assert torch.equal(infer[key], train[key]), key
+    assert torch.equal(infer["is_ocl"], ref["is_ocl"])
 
 
 def test_soft_targets_interpolate_the_true_position():

@@ -6,6 +6,7 @@ Reads top to bottom like the forward pass:
   -> N x [self, cross] linear-attention EncoderLayers
   -> CoarseMatcher: cosine similarity / temperature + softmax over the HW/64 + 1 tokens,
      argmax cell (no Sinkhorn: several points may land in one cell), 3x3 soft-argmax
+     (`coarse_decision`: only the 9 + 1 probabilities it uses are formed at inference)
   -> FineRegressor: correlation of the query with a window of 1/4-resolution features
      around the coarse position, soft-argmax -> sub-pixel position.
 
@@ -125,39 +126,56 @@ class AttentionStack(nn.Module):
 
 
 class CoarseMatcher(nn.Module):
-    """Cosine similarity / learned temperature, softmax over the cells + the OCL token."""
+    """Cosine similarity / learned temperature of each query to the cells and the OCL token."""
 
     def __init__(self, conf: dict[str, Any]) -> None:
         super().__init__()
         self.log_temperature = nn.Parameter(torch.tensor(math.log(conf["temperature"])))
         self.ocl_bias = nn.Parameter(torch.tensor(float(conf["ocl_bias"])))
 
-    def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
-        """Log-probabilities (B, N, M + 1); the last column is the OCL token."""
-        sim = torch.einsum("bnd,bmd->bnm", F.normalize(x1, dim=-1), F.normalize(x2, dim=-1))
-        sim = sim / self.log_temperature.exp()
-        sim = torch.cat([sim[..., :-1], sim[..., -1:] + self.ocl_bias], dim=-1)
-        return F.log_softmax(sim, dim=-1)
+    def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits of the cells (B, N, M) and of the OCL token (B, N); x2's last token is OCL."""
+        q = F.normalize(x1, dim=-1) / self.log_temperature.exp()
+        k = F.normalize(x2, dim=-1)
+        cells = torch.bmm(q, k[:, :-1].transpose(1, 2))
+        ocl = (q * k[:, -1:]).sum(-1) + self.ocl_bias
+        return cells, ocl
 
 
-def coarse_positions(prob: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Best cell + soft-argmax over its 3x3 neighbourhood.
+def coarse_log_prob(cells: torch.Tensor, ocl: torch.Tensor) -> torch.Tensor:
+    """Log-softmax over the cells + OCL (B, N, M + 1), last column OCL (the training loss)."""
+    return F.log_softmax(torch.cat([cells, ocl[..., None]], dim=-1), dim=-1)
 
-    prob: (B, N, h*w) probabilities of the cells (OCL column removed).
-    Returns positions (B, N, 2) in pixels and the 3x3 probability mass (B, N).
+
+def coarse_decision(
+    cells: torch.Tensor, ocl: torch.Tensor, h: int, w: int
+) -> dict[str, torch.Tensor]:
+    """Best cell, 3x3 soft-argmax and OCL decision of the softmax over [cells, OCL].
+
+    From the logits (``cells`` (B, N, h*w), ``ocl`` (B, N)): one max and one log-sum-exp
+    over the cells, and only the 9 + 1 probabilities used are exponentiated; the full
+    probability matrix is never formed. Returns ``coarse`` (B, N, 2) pixels, ``confidence``
+    (the 3x3 probability mass), ``p_ocl`` and ``is_ocl`` (the OCL token is the argmax).
     """
-    best = prob.argmax(dim=-1)
+    best_val, best = cells.max(dim=-1)
+    top = torch.maximum(best_val, ocl).detach()  # any shift is exact; this one avoids overflow
+    lse = top + torch.log(torch.exp(cells - top[..., None]).sum(-1) + torch.exp(ocl - top))
     by, bx = best // w, best % w
-    d = torch.tensor([-1, 0, 1], device=prob.device)
+    d = torch.tensor([-1, 0, 1], device=cells.device)
     ny = (by[..., None, None] + d[:, None]).expand(*best.shape, 3, 3)
     nx = (bx[..., None, None] + d[None, :]).expand(*best.shape, 3, 3)
     valid = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
     idx = (ny.clamp(0, h - 1) * w + nx.clamp(0, w - 1)).flatten(-2)
-    wgt = prob.gather(-1, idx) * valid.flatten(-2)
+    wgt = torch.exp(cells.gather(-1, idx) - lse[..., None]) * valid.flatten(-2)
     mass = wgt.sum(-1)
-    centres = torch.stack([nx, ny], -1).flatten(-3, -2).to(prob.dtype) * 8 + 3.5
+    centres = torch.stack([nx, ny], -1).flatten(-3, -2).to(cells.dtype) * 8 + 3.5
     pos = (wgt[..., None] * centres).sum(-2) / mass.clamp_min(1e-12)[..., None]
-    return pos, mass
+    return {
+        "coarse": pos,
+        "confidence": mass,
+        "p_ocl": torch.exp(ocl - lse),
+        "is_ocl": ocl >= best_val,
+    }
 
 
 class FineRegressor(nn.Module):
@@ -220,33 +238,37 @@ class TransformerTracker(nn.Module):
         self.coarse = CoarseMatcher(self.conf)
         self.fine = FineRegressor(self.conf)
 
-    def forward_coarse(self, feats1, points1, feats2) -> dict[str, torch.Tensor]:
-        """Coarse stage; feats (B, 64, h, w) raw XFeat maps, points1 (B, N, 2) pixels."""
-        b, _, h2, w2 = feats2.shape
-        h1, w1 = feats1.shape[-2:]
+    def forward_coarse(
+        self, feats1, points1, feats2, with_log_prob: bool = True
+    ) -> dict[str, torch.Tensor]:
+        """Coarse stage; feats (B, 64, h, w) raw XFeat maps, points1 (B, N, 2) pixels.
+
+        ``with_log_prob``: also the full (B, N, h*w + 1) log-probabilities (training loss).
+        """
         f1n, f2n = F.normalize(feats1, dim=1), F.normalize(feats2, dim=1)
+        out = self.match_coarse(f1n, points1, f2n, with_log_prob)
+        out.update(f1n=f1n, f2n=f2n)
+        return out
+
+    def match_coarse(
+        self, f1n, points1, f2n, with_log_prob: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """`forward_coarse` on unit-normalised maps (a tracker normalises each frame once)."""
+        b, _, h2, w2 = f2n.shape
+        h1, w1 = f1n.shape[-2:]
         desc1 = F.normalize(sample_map(f1n, points1, 8), dim=-1)
         desc2 = f2n.flatten(2).transpose(1, 2)
-        centres = cell_centres(h2, w2, feats2.device).expand(b, -1, -1)
+        centres = cell_centres(h2, w2, f2n.device).expand(b, -1, -1)
         x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
         x2 = self.encoder(desc2, normalize_points(centres, h2, w2))
         x2 = torch.cat([x2, self.ocl_token.expand(b, 1, -1)], dim=1)
         x1, x2 = self.attention(x1, x2)
-        log_prob = self.coarse(x1, x2)
-        prob = log_prob.exp()
-        coarse, mass = coarse_positions(prob[..., :-1], h2, w2)
-        p_ocl = prob[..., -1]
-        is_ocl = p_ocl >= prob[..., :-1].max(dim=-1).values
-        return {
-            "log_prob": log_prob,
-            "coarse": coarse,
-            "confidence": mass,
-            "p_ocl": p_ocl,
-            "is_ocl": is_ocl,
-            "query_token": x1,
-            "f1n": f1n,
-            "f2n": f2n,
-        }
+        cells, ocl = self.coarse(x1, x2)
+        out = coarse_decision(cells, ocl, h2, w2)
+        out["query_token"] = x1
+        if with_log_prob:
+            out["log_prob"] = coarse_log_prob(cells, ocl)
+        return out
 
     def forward(
         self, feats1, points1, feats2, fine1=None, fine2=None, coarse_frozen: bool = False
