@@ -18,7 +18,7 @@ Per method: median and p95 of the per-frame latency, frames/s (1000 / mean laten
 process CPU time per frame (all threads), peak RSS (``ru_maxrss`` of a fresh process per
 method unless ``--in-process``), the live tracks, per-stage medians and means of
 ``FrameResult.timings_ms`` (a stage absent in a frame counts 0 ms there). For the learned
-tracker the ``track`` stage is split into ``coarse`` (``forward_coarse``: projection,
+tracker the ``track`` stage is split into ``coarse`` (``match_coarse``: projection,
 attention, coarse matching) and ``fine`` (fine map + ``refine``) by timing those model
 calls; ``tracker_cpu_ms_median`` holds the process CPU time of the tracker calls
 (``tracker.prepare`` / ``track`` / ``detect``, ``coarse``, ``fine``), a view of the work
@@ -141,8 +141,8 @@ def instrument(tracker, clock: StageClock) -> None:
     for attr in ("prepare", "track", "detect"):
         clock.wrap(tracker, attr, f"tracker.{attr}")
     model = getattr(tracker, "model", None)
-    if model is not None and hasattr(model, "forward_coarse"):
-        clock.wrap(model, "forward_coarse", "coarse")
+    if model is not None and hasattr(model, "match_coarse"):
+        clock.wrap(model, "match_coarse", "coarse")
         if hasattr(model, "refine"):
             clock.wrap(model, "refine", "fine")
         fine = getattr(model, "fine", None)
