@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.base import TrackStatus
+from tracker.base import TrackStatus, inside_image
 from tracker.errors import TrackerInputError
 from tracker.learned import LearnedTracker, shipped_weights
 from tracker.registry import create_tracker
@@ -118,3 +118,30 @@ def test_fine_stage_runs_and_caches_maps():
     again = trk.track(a, pts, b)
     np.testing.assert_array_equal(out.points, again.points)
     assert np.isfinite(out.points).all()
+
+
+def test_tracker_equals_the_training_model_path():
+    """LearnedTracker's inference path (unit maps once per frame, inference coarse head,
+    fused backbone) gives the outputs of the plain modules' training path."""
+    import torch
+
+    from tracker.learned import load_tracker_modules
+
+    trk = LearnedTracker(use_fine=True, photometric_refine=False, fb_check=False)
+    backbone, model, _ = load_tracker_modules(shipped_weights())  # unfused, as trained
+    img = textured(seed=2)
+    img2 = cv2.warpAffine(img, np.float32([[1, 0.02, 3.3], [-0.02, 1, 1.7]]), (160, 128))
+    ys, xs = np.mgrid[16:112:8, 16:144:8]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    out = trk.track(trk.prepare(img), pts, trk.prepare(img2))
+    with torch.no_grad():
+        f1, f2 = (backbone(torch.from_numpy(i).float()[None, None] / 255) for i in (img, img2))
+        ref = model(f1.feats, torch.from_numpy(pts)[None], f2.feats, f1.fine, f2.fine)
+    ref_pts = ref["fine"][0].numpy()
+    inside = inside_image(ref_pts, (128, 160))
+    ref_low = ref["confidence"][0].numpy() < trk.config.min_confidence
+    tracked = out.status == TrackStatus.TRACKED
+    np.testing.assert_array_equal(tracked, ~ref["is_ocl"][0].numpy() & ~ref_low & inside)
+    assert tracked.mean() > 0.5
+    np.testing.assert_allclose(out.points[tracked], ref_pts[tracked], atol=1e-3)  # px
+    np.testing.assert_allclose(out.confidence, ref["confidence"][0].numpy(), atol=1e-4)

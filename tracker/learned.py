@@ -66,6 +66,7 @@ class LearnedFeatures:
     image: np.ndarray
     shape: tuple[int, int]
     feats: torch.Tensor  # (1, 64, ceil(H/8), ceil(W/8))
+    feats_unit: torch.Tensor  # feats normalised to unit length per cell (once per frame)
     keypoint_logits: torch.Tensor  # (1, 65, ceil(H/8), ceil(W/8))
     reliability: torch.Tensor  # (1, 1, ceil(H/8), ceil(W/8))
     fine: torch.Tensor  # (1, 24, ceil(H/4), ceil(W/4))
@@ -114,6 +115,7 @@ class LearnedTracker(Tracker):
             image=image,
             shape=(int(image.shape[0]), int(image.shape[1])),
             feats=out.feats,
+            feats_unit=F.normalize(out.feats, dim=1),
             keypoint_logits=out.keypoint_logits,
             reliability=out.reliability,
             fine=out.fine,
@@ -142,13 +144,13 @@ class LearnedTracker(Tracker):
 
     def _fine_map(self, f: LearnedFeatures) -> torch.Tensor:
         if f.fine_map is None:  # cached: a video frame is image 2, then image 1
-            f.fine_map = self.model.fine.fine_map(f.fine, F.normalize(f.feats, dim=1))
+            f.fine_map = self.model.fine.fine_map(f.fine, f.feats_unit)
         return f.fine_map
 
     @torch.inference_mode()
     def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures, fine: bool = True):
         p = torch.from_numpy(pts)[None]
-        out = self.model.forward_coarse(a.feats, p, b.feats, with_log_prob=False)
+        out = self.model.match_coarse(a.feats_unit, p, b.feats_unit)
         pos = out["coarse"]
         if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))
