@@ -3,7 +3,12 @@
 import pytest
 import torch
 
-from tracker.backbone import XFeatBackbone, keypoint_heatmap, xfeat_key_map
+from tracker.backbone import (
+    XFeatBackbone,
+    fused_for_inference,
+    keypoint_heatmap,
+    xfeat_key_map,
+)
 
 
 @pytest.fixture(scope="module")
@@ -62,3 +67,23 @@ def test_key_map_covers_our_state_dict():
 
     mapping = xfeat_key_map(list(XFeatModel().state_dict()))
     assert set(mapping.values()) == set(XFeatBackbone().state_dict())
+
+
+@pytest.mark.parametrize("h, w", [(64, 96), (50, 70)])
+def test_fused_backbone_equals_unfused(h, w):
+    torch.manual_seed(0)
+    backbone = XFeatBackbone().eval()
+    for bn in (m for m in backbone.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        bn.running_mean.uniform_(-0.5, 0.5)  # non-trivial statistics to fold
+        bn.running_var.uniform_(0.5, 2.0)
+    fused = fused_for_inference(backbone)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in backbone.modules())  # untouched
+    image = torch.rand(1, 1, h, w)
+    with torch.no_grad():
+        a, b = backbone(image), fused(image)
+    for name in ("feats", "keypoint_logits", "reliability", "fine"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape, name
+        scale = x.abs().max().clamp_min(1.0)
+        assert (x - y).abs().max() <= 1e-4 * scale, name

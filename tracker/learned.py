@@ -11,7 +11,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from tracker.backbone import XFeatBackbone, keypoint_heatmap
+from tracker.backbone import XFeatBackbone, fused_for_inference, keypoint_heatmap
 from tracker.base import (
     Detections,
     Tracker,
@@ -100,7 +100,8 @@ class LearnedTracker(Tracker):
         if config.num_threads:
             torch.set_num_threads(int(config.num_threads))
         self.weights = Path(config.weights) if config.weights else shipped_weights()
-        self.backbone, self.model, blob = load_tracker_modules(self.weights)
+        backbone, self.model, blob = load_tracker_modules(self.weights)
+        self.backbone = fused_for_inference(backbone)  # BatchNorms folded: inference only
         recommended = bool(blob.get("config", {}).get("use_fine", False))
         self.use_fine = recommended if config.use_fine is None else bool(config.use_fine)
         self.meta = blob.get("meta", {})
