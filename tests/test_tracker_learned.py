@@ -115,6 +115,7 @@ def test_fine_stage_runs_and_caches_maps():
     pts = np.array([[40.0, 40.0], [80.5, 60.25]], np.float32)
     out = trk.track(a, pts, b)
     assert a.fine_map is not None and b.fine_map is not None
+    assert b.tokens is not None  # image-2 tokens cached per frame
     again = trk.track(a, pts, b)
     np.testing.assert_array_equal(out.points, again.points)
     assert np.isfinite(out.points).all()

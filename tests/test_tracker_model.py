@@ -161,6 +161,11 @@ def test_match_coarse_with_and_without_log_prob_agree():
         assert torch.allclose(infer[key], ref[key], atol=1e-4), key
         assert torch.equal(infer[key], train[key]), key
     assert torch.equal(infer["is_ocl"], ref["is_ocl"])
+    with torch.no_grad():  # image-2 tokens made once per frame give the same result
+        u1, u2 = F.normalize(f1, dim=1), F.normalize(f2, dim=1)
+        cached = model.match_coarse(u1, pts, u2, tokens2=model.image_tokens(u2))
+    for key in ("coarse", "confidence", "p_ocl", "is_ocl", "query_token"):
+        assert torch.equal(cached[key], infer[key]), key
 
 
 def test_soft_targets_interpolate_the_true_position():

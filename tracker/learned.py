@@ -71,6 +71,7 @@ class LearnedFeatures:
     reliability: torch.Tensor  # (1, 1, ceil(H/8), ceil(W/8))
     fine: torch.Tensor  # (1, 24, ceil(H/4), ceil(W/4))
     fine_map: torch.Tensor | None = None  # the model's fine descriptor map, made on first use
+    tokens: torch.Tensor | None = None  # the model's image-2 tokens, made on first use
 
 
 def load_tracker_modules(
@@ -148,10 +149,15 @@ class LearnedTracker(Tracker):
             f.fine_map = self.model.fine.fine_map(f.fine, f.feats_unit)
         return f.fine_map
 
+    def _tokens(self, f: LearnedFeatures) -> torch.Tensor:
+        if f.tokens is None:  # cached: every call into this frame (anchored, chained, FB)
+            f.tokens = self.model.image_tokens(f.feats_unit)
+        return f.tokens
+
     @torch.inference_mode()
     def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures, fine: bool = True):
         p = torch.from_numpy(pts)[None]
-        out = self.model.match_coarse(a.feats_unit, p, b.feats_unit)
+        out = self.model.match_coarse(a.feats_unit, p, b.feats_unit, tokens2=self._tokens(b))
         pos = out["coarse"]
         if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))

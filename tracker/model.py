@@ -117,9 +117,18 @@ class AttentionStack(nn.Module):
             EncoderLayer(d, h, init) for _ in range(conf["num_layers"])
         )
 
+    def image_self(self, x2: torch.Tensor) -> torch.Tensor:
+        """The first self layer on the image-2 tokens: it does not depend on the queries."""
+        return self.self_layers[0](x2, x2)
+
     def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        for self_layer, cross_layer in zip(self.self_layers, self.cross_layers, strict=True):
-            x1, x2 = self_layer(x1, x1), self_layer(x2, x2)
+        """Both token sets through the stack; ``x2`` has been through `image_self` already."""
+        for i, (self_layer, cross_layer) in enumerate(
+            zip(self.self_layers, self.cross_layers, strict=True)
+        ):
+            x1 = self_layer(x1, x1)
+            if i:
+                x2 = self_layer(x2, x2)
             x1 = cross_layer(x1, x2)
             x2 = cross_layer(x2, x1)
         return x1, x2
@@ -250,18 +259,29 @@ class TransformerTracker(nn.Module):
         out.update(f1n=f1n, f2n=f2n)
         return out
 
-    def match_coarse(
-        self, f1n, points1, f2n, with_log_prob: bool = False
-    ) -> dict[str, torch.Tensor]:
-        """`forward_coarse` on unit-normalised maps (a tracker normalises each frame once)."""
+    def image_tokens(self, f2n: torch.Tensor) -> torch.Tensor:
+        """Image-2 tokens (B, h*w + 1, d): encoder, OCL token, first self layer.
+
+        They depend on image 2 alone, so a tracker makes them once per frame (`match_coarse`'s
+        ``tokens2``) for every call that tracks into that frame.
+        """
         b, _, h2, w2 = f2n.shape
-        h1, w1 = f1n.shape[-2:]
-        desc1 = F.normalize(sample_map(f1n, points1, 8), dim=-1)
         desc2 = f2n.flatten(2).transpose(1, 2)
         centres = cell_centres(h2, w2, f2n.device).expand(b, -1, -1)
-        x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
         x2 = self.encoder(desc2, normalize_points(centres, h2, w2))
         x2 = torch.cat([x2, self.ocl_token.expand(b, 1, -1)], dim=1)
+        return self.attention.image_self(x2)
+
+    def match_coarse(
+        self, f1n, points1, f2n, with_log_prob: bool = False, tokens2=None
+    ) -> dict[str, torch.Tensor]:
+        """`forward_coarse` on unit-normalised maps (a tracker normalises each frame once);
+        ``tokens2``: `image_tokens` (f2n) made earlier, or None."""
+        h1, w1 = f1n.shape[-2:]
+        h2, w2 = f2n.shape[-2:]
+        desc1 = F.normalize(sample_map(f1n, points1, 8), dim=-1)
+        x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
+        x2 = self.image_tokens(f2n) if tokens2 is None else tokens2
         x1, x2 = self.attention(x1, x2)
         cells, ocl = self.coarse(x1, x2)
         out = coarse_decision(cells, ocl, h2, w2)
