@@ -18,9 +18,9 @@ Per method: median and p95 of the per-frame latency, frames/s (1000 / mean laten
 process CPU time per frame (all threads), peak RSS (``ru_maxrss`` of a fresh process per
 method unless ``--in-process``), the live tracks, per-stage medians and means of
 ``FrameResult.timings_ms`` (a stage absent in a frame counts 0 ms there). For the learned
-tracker the ``track`` stage is split into ``coarse`` (``match_coarse``: projection,
-attention, coarse matching) and ``fine`` (fine map + ``refine``) by timing those model
-calls; ``tracker_cpu_ms_median`` holds the process CPU time of the tracker calls
+tracker the ``track`` stage is split into ``coarse`` (``match_coarse`` + ``image_tokens``:
+projection, attention, coarse matching) and ``fine`` (fine map + ``refine``) by timing
+those model calls; ``tracker_cpu_ms_median`` holds the process CPU time of the tracker calls
 (``tracker.prepare`` / ``track`` / ``detect``, ``coarse``, ``fine``), a view of the work
 that a loaded machine distorts less than wall time. The grouped columns of the table:
 backbone = ``prepare``; geometry = ``undistort`` + ``odometry`` - ``smoother``; the
@@ -114,7 +114,8 @@ class StageClock:
         self.cpu_ms: dict[str, float] = {}
         self.calls: dict[str, int] = {}  # over the whole run
 
-    def wrap(self, owner, attr: str, stage: str) -> None:
+    def wrap(self, owner, attr: str, stage: str, calls_as: str | None = None) -> None:
+        """Time ``owner.attr`` into ``stage``; its calls are counted as ``calls_as`` (or stage)."""
         import torch
 
         inner = getattr(owner, attr)
@@ -125,7 +126,8 @@ class StageClock:
                 out = inner(*args, **kwargs)
             self.ms[stage] = self.ms.get(stage, 0.0) + (time.perf_counter() - t) * 1e3
             self.cpu_ms[stage] = self.cpu_ms.get(stage, 0.0) + (time.process_time() - c) * 1e3
-            self.calls[stage] = self.calls.get(stage, 0) + 1
+            key = calls_as or stage
+            self.calls[key] = self.calls.get(key, 0) + 1
             return out
 
         setattr(owner, attr, timed)
@@ -143,6 +145,8 @@ def instrument(tracker, clock: StageClock) -> None:
     model = getattr(tracker, "model", None)
     if model is not None and hasattr(model, "match_coarse"):
         clock.wrap(model, "match_coarse", "coarse")
+        if hasattr(model, "image_tokens"):  # made once per frame, outside match_coarse
+            clock.wrap(model, "image_tokens", "coarse", calls_as="coarse.image_tokens")
         if hasattr(model, "refine"):
             clock.wrap(model, "refine", "fine")
         fine = getattr(model, "fine", None)
