@@ -28,6 +28,7 @@ __all__ = [
     "recover_pose",
     "rotation_compensated_flow",
     "sampson_error",
+    "sampson_jacobian",
     "triangulate",
 ]
 
@@ -251,6 +252,55 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _tangent(t: np.ndarray) -> np.ndarray:
+    """(3, 2) orthonormal basis of the plane orthogonal to the unit vector ``t``."""
+    helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
+    tx = _skew(t)
+    u = tx @ helper  # t x helper (np.cross is ~10x slower on single vectors)
+    u /= np.linalg.norm(u)
+    return np.stack([u, tx @ u], axis=1)
+
+
+def _pose_step(R: np.ndarray, t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pose moved by ``d``: rotation increment d[:3] (left), t along its tangent d[3:]."""
+    t2 = t + _tangent(t) @ d[3:]
+    return _exp_so3(d[:3]) @ R, t2 / np.linalg.norm(t2)
+
+
+def sampson_jacobian(
+    R: np.ndarray, t: np.ndarray, x1: np.ndarray, x2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sampson errors (N,) of ``E = [t]x R`` and their analytic Jacobian (N, 5).
+
+    ``x1, x2``: homogeneous normalised points (N, 3); ``t`` unit length. The five parameters
+    are those of `_pose_step` at d = 0: dE/dw_k = [t]x [e_k]x R, dE/db_j = [b_j]x R with
+    b_j the tangent basis of ``t``.
+    """
+    E = essential_from_pose(R, t)
+    tx = _skew(t)
+    gens = [tx @ _skew(e) @ R for e in np.eye(3)] + [_skew(b) @ R for b in _tangent(t).T]
+    G = np.stack(gens)  # (5, 3, 3)
+    Ex1, Etx2 = x1 @ E.T, x2 @ E
+    num = np.sum(x2 * Ex1, axis=1)
+    den = np.maximum(Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2, 1e-300)
+    inv = 1.0 / np.sqrt(den)
+    dEx1 = x1 @ G.transpose(0, 2, 1)  # (5, N, 3): dE_k x1
+    dEtx2 = x2 @ G  # (5, N, 3): dE_k^T x2
+    dnum = np.sum(x2 * dEx1, axis=-1)  # (5, N)
+    dden = 2 * (
+        Ex1[:, 0] * dEx1[..., 0]
+        + Ex1[:, 1] * dEx1[..., 1]
+        + Etx2[:, 0] * dEtx2[..., 0]
+        + Etx2[:, 1] * dEtx2[..., 1]
+    )
+    J = dnum * inv - 0.5 * (num * inv**3) * dden
+    return num * inv, J.T
+
+
 def refine_pose(
     R: np.ndarray,
     t: np.ndarray,
@@ -262,47 +312,32 @@ def refine_pose(
     """Refine a relative pose (``t`` unit length) by Levenberg-Marquardt on the Sampson error.
 
     Five parameters (rotation increment, translation direction on its tangent plane),
-    Huber-weighted with threshold ``huber`` (normalised units). ``n1, n2`` should be inliers.
-    MAGSAC's own final model is noticeably less accurate than this refinement.
+    Huber-weighted with threshold ``huber`` (normalised units), analytic Jacobian
+    (`sampson_jacobian`). ``n1, n2`` should be inliers. MAGSAC's own final model is
+    noticeably less accurate than this refinement.
     """
     a, b = _pair(n1, n2)
     R, t = np.asarray(R, np.float64), np.asarray(t, np.float64).ravel()
     t = t / np.linalg.norm(t)
     if len(a) < MIN_ESSENTIAL_POINTS:
         return R, t
+    x1 = np.concatenate([a, np.ones((len(a), 1))], axis=1)
+    x2 = np.concatenate([b, np.ones((len(b), 1))], axis=1)
 
-    def tangent(t: np.ndarray) -> np.ndarray:
-        helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
-        u = np.cross(t, helper)
-        u /= np.linalg.norm(u)
-        return np.stack([u, np.cross(t, u)], axis=1)  # (3, 2)
+    def cost_of(r: np.ndarray) -> float:
+        return float(np.where(np.abs(r) <= huber, r**2, huber * (2 * np.abs(r) - huber)).sum())
 
-    def apply(R: np.ndarray, t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        R2 = _exp_so3(d[:3]) @ R
-        t2 = t + tangent(t) @ d[3:]
-        return R2, t2 / np.linalg.norm(t2)
-
-    def cost_of(R: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
-        r = sampson_error(essential_from_pose(R, t), a, b)
-        rho = np.where(np.abs(r) <= huber, r**2, huber * (2 * np.abs(r) - huber))
-        return float(rho.sum()), r
-
-    eps = 1e-7
     lam = 1e-3
-    cost, r = cost_of(R, t)
+    r, J = sampson_jacobian(R, t, x1, x2)
+    cost = cost_of(r)
     for _ in range(iterations):
-        J = np.empty((len(a), 5))
-        for k in range(5):
-            d = np.zeros(5)
-            d[k] = eps
-            J[:, k] = (sampson_error(essential_from_pose(*apply(R, t, d)), a, b) - r) / eps
         w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-300))
         H = J.T @ (J * w[:, None])
         g = J.T @ (w * r)
         for _ in range(8):  # Levenberg-Marquardt damping
             step = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
-            R_new, t_new = apply(R, t, step)
-            new_cost, r_new = cost_of(R_new, t_new)
+            R_new, t_new = _pose_step(R, t, step)
+            new_cost = cost_of(sampson_error(essential_from_pose(R_new, t_new), a, b))
             if new_cost < cost:
                 lam = max(lam / 10, 1e-9)
                 break
@@ -310,9 +345,10 @@ def refine_pose(
         else:
             break
         converged = cost - new_cost < 1e-10 * cost
-        R, t, cost, r = R_new, t_new, new_cost, r_new
+        R, t, cost = R_new, t_new, new_cost
         if converged:
             break
+        r, J = sampson_jacobian(R, t, x1, x2)
     return R, t
 
 

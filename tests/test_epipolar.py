@@ -146,3 +146,22 @@ def test_bad_shapes_raise_value_error():
         epipolar.triangulate(np.eye(4), np.eye(4)[:3], np.zeros((3, 2)), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="threshold_px"):
         epipolar.estimate_essential(np.zeros((10, 2)), np.zeros((10, 2)), threshold_px=0)
+
+
+def test_sampson_jacobian_matches_numeric():
+    _, R, t, n1, n2, _ = two_views(seed=4, n=60, outliers=5)
+    t = t / np.linalg.norm(t)
+    x1 = np.concatenate([n1, np.ones((60, 1))], axis=1)
+    x2 = np.concatenate([n2, np.ones((60, 1))], axis=1)
+
+    def error_at(d: np.ndarray) -> np.ndarray:  # residuals after one of refine_pose's steps
+        return epipolar.sampson_error(
+            epipolar.essential_from_pose(*epipolar._pose_step(R, t, d)), n1, n2
+        )
+
+    r, J = epipolar.sampson_jacobian(R, t, x1, x2)
+    np.testing.assert_allclose(r, error_at(np.zeros(5)), rtol=1e-12, atol=1e-15)
+    eps = 1e-6
+    numeric = np.stack([(error_at(d) - error_at(-d)) / (2 * eps) for d in np.eye(5) * eps], 1)
+    assert np.abs(numeric).max() > 0.1  # the derivatives are not all ~0
+    np.testing.assert_allclose(J, numeric, rtol=1e-5, atol=1e-8 * np.abs(numeric).max())
