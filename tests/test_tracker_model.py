@@ -151,11 +151,11 @@ def test_match_coarse_with_and_without_log_prob_agree():
     torch.manual_seed(0)
     model = TransformerTracker({"identity_init": False}).eval()
     f1, f2 = torch.randn(1, 64, 5, 7), torch.randn(1, 64, 5, 7)
-    pts = torch.rand(1, 30, 2) * 40
+    pts = torch.rand(1, 300, 2) * 40  # several query blocks of the coarse head
     with torch.no_grad():
         train = model.forward_coarse(f1, pts, f2)
         infer = model.match_coarse(F.normalize(f1, dim=1), pts, F.normalize(f2, dim=1))
-    assert "log_prob" not in infer and train["log_prob"].shape == (1, 30, 36)
+    assert "log_prob" not in infer and train["log_prob"].shape == (1, 300, 36)
     ref = reference_decision(train["log_prob"], 5, 7)
     for key in ("coarse", "confidence", "p_ocl"):
         assert torch.allclose(infer[key], ref[key], atol=1e-4), key

@@ -135,20 +135,38 @@ class AttentionStack(nn.Module):
 
 
 class CoarseMatcher(nn.Module):
-    """Cosine similarity / learned temperature of each query to the cells and the OCL token."""
+    """Cosine similarity / learned temperature of each query to the cells and the OCL token,
+    softmax over both, decided by `coarse_decision`."""
+
+    query_block = 128  # queries per block: a 128 x h*w logit block stays in the CPU cache
 
     def __init__(self, conf: dict[str, Any]) -> None:
         super().__init__()
         self.log_temperature = nn.Parameter(torch.tensor(math.log(conf["temperature"])))
         self.ocl_bias = nn.Parameter(torch.tensor(float(conf["ocl_bias"])))
 
-    def forward(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits of the cells (B, N, M) and of the OCL token (B, N); x2's last token is OCL."""
+    def forward(
+        self, x1: torch.Tensor, x2: torch.Tensor, h: int, w: int, with_log_prob: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """`coarse_decision` of queries ``x1`` (B, N, d) among ``x2`` (B, h*w + 1, d), whose
+        last token is OCL; ``with_log_prob`` adds the (B, N, h*w + 1) log-probabilities.
+
+        Runs over blocks of queries (every output is per query, so the blocks are exact):
+        the 640x480 logit matrix (512 x 4800) does not fit in the cache, a block does.
+        """
         q = F.normalize(x1, dim=-1) / self.log_temperature.exp()
         k = F.normalize(x2, dim=-1)
-        cells = torch.bmm(q, k[:, :-1].transpose(1, 2))
-        ocl = (q * k[:, -1:]).sum(-1) + self.ocl_bias
-        return cells, ocl
+        k_cells, k_ocl = k[:, :-1].transpose(1, 2), k[:, -1:]
+        blocks = []
+        for i in range(0, max(q.shape[1], 1), self.query_block):
+            qb = q[:, i : i + self.query_block]
+            cells = torch.bmm(qb, k_cells)
+            ocl = (qb * k_ocl).sum(-1) + self.ocl_bias
+            block = coarse_decision(cells, ocl, h, w)
+            if with_log_prob:
+                block["log_prob"] = coarse_log_prob(cells, ocl)
+            blocks.append(block)
+        return {key: torch.cat([b[key] for b in blocks], dim=1) for key in blocks[0]}
 
 
 def coarse_log_prob(cells: torch.Tensor, ocl: torch.Tensor) -> torch.Tensor:
@@ -283,11 +301,8 @@ class TransformerTracker(nn.Module):
         x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
         x2 = self.image_tokens(f2n) if tokens2 is None else tokens2
         x1, x2 = self.attention(x1, x2)
-        cells, ocl = self.coarse(x1, x2)
-        out = coarse_decision(cells, ocl, h2, w2)
+        out = self.coarse(x1, x2, h2, w2, with_log_prob)
         out["query_token"] = x1
-        if with_log_prob:
-            out["log_prob"] = coarse_log_prob(cells, ocl)
         return out
 
     def forward(
