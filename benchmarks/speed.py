@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import platform
@@ -84,8 +85,9 @@ def render_cached(
     return path
 
 
-def build_tracker(name: str, threads: int | None):
-    """The tracker called ``name`` (``METHODS``) with ``threads`` torch threads."""
+def build_tracker(name: str, threads: int | None, ours: dict | None = None):
+    """The tracker called ``name`` (``METHODS``) with ``threads`` torch threads; ``ours``
+    overrides fields of the learned tracker's config (``--ours-config``)."""
     if name == "xfeat_lighterglue":
         from matcher_tracker import XFeatLighterGlueTracker
 
@@ -93,7 +95,7 @@ def build_tracker(name: str, threads: int | None):
     from tracker.registry import create_tracker
 
     if name == "transformer":
-        return create_tracker(name, num_threads=threads)
+        return create_tracker(name, **{"num_threads": threads, **(ours or {})})
     if name == "klt":
         if threads:
             import torch
@@ -193,6 +195,7 @@ def run_method(
     log: bool = True,
     torch_profile: Path | None = None,
     anchored: bool | None = None,
+    ours: dict | None = None,
 ) -> dict:
     """Run the front-end with tracker ``name`` over the first ``warmup + frames`` frames."""
     import torch
@@ -208,7 +211,7 @@ def run_method(
         raise SystemExit(
             f"speed.py: error: {seq_path} has {len(seq)} frames, need more than --warmup {warmup}"
         )
-    tracker = build_tracker(name, threads)
+    tracker = build_tracker(name, threads, ours)
     clock = StageClock()
     instrument(tracker, clock)
     fe = Frontend(
@@ -417,8 +420,24 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--no-log", action="store_true", help="no RerunLogger attached")
     p.add_argument("--in-process", action="store_true", help="all methods in this process")
     p.add_argument("--torch-profile", type=Path, default=None, help="write torch.profiler table")
+    p.add_argument(
+        "--ours-config",
+        default="{}",
+        help='JSON overrides of the learned tracker config, e.g. {"compile": true}',
+    )
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     args = p.parse_args(argv)
+    try:
+        args.ours = json.loads(args.ours_config)
+    except json.JSONDecodeError as exc:
+        p.error(f"--ours-config: not JSON ({exc})")
+    if not isinstance(args.ours, dict):
+        p.error('--ours-config: expected a JSON object, e.g. {"compile": true}')
+    from tracker.learned import LearnedConfig
+
+    unknown = sorted(set(args.ours) - {f.name for f in dataclasses.fields(LearnedConfig)})
+    if unknown:
+        p.error(f"--ours-config: LearnedConfig has no field {', '.join(unknown)}")
     names = [t.strip() for t in args.trackers.split(",") if t.strip()]
     bad = [t for t in names if t not in METHODS]
     if bad or not names:
@@ -477,6 +496,7 @@ def main(argv=None) -> int:
                 name, seq, args.frames, args.warmup, args.tracks, threads,
                 log=not args.no_log, torch_profile=args.torch_profile,
                 anchored={"auto": None, "on": True, "off": False}[args.anchored],
+                ours=args.ours,
             )  # fmt: skip
         else:
             results[name] = _child(args, name, _pass_through(argv))
@@ -488,6 +508,7 @@ def main(argv=None) -> int:
         "target_tracks": args.tracks,
         "warmup": args.warmup,
         "rerun_logging": not args.no_log,
+        "ours_config": args.ours,
         "in_process": bool(args.in_process),
         "machine": info,
         "git": git_state(),

@@ -94,7 +94,17 @@ def test_ratios_and_targets():
     assert any("NOT met" in line and "30" in line for line in lines)
 
 
-@pytest.mark.parametrize("bad", [["--trackers", "orb"], ["--frames", "0"], ["--width", "8"]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["--trackers", "orb"],
+        ["--frames", "0"],
+        ["--width", "8"],
+        ["--ours-config", "{compile: 1}"],
+        ["--ours-config", "[1]"],
+        ["--ours-config", '{"compiled": true}'],
+    ],
+)
 def test_bad_arguments_exit_2(bad):
     with pytest.raises(SystemExit) as exc:
         speed.parse_args(bad)

@@ -146,3 +146,37 @@ def test_tracker_equals_the_training_model_path():
     assert tracked.mean() > 0.5
     np.testing.assert_allclose(out.points[tracked], ref_pts[tracked], atol=1e-3)  # px
     np.testing.assert_allclose(out.confidence, ref["confidence"][0].numpy(), atol=1e-4)
+
+
+@pytest.mark.slow
+def test_compiled_attention_tracks_like_eager():
+    """LearnedConfig.compile (torch.compile, ~20 s here): same statuses, positions to 1e-3 px."""
+    compiled = LearnedTracker(compile=True, fb_check=True)
+    eager = LearnedTracker(fb_check=True)
+    img = textured(seed=4)
+    img2 = cv2.warpAffine(img, np.float32([[1, 0.03, 2.2], [-0.03, 1, -1.4]]), (160, 128))
+    ys, xs = np.mgrid[12:120:9, 12:150:9]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    for n in (len(pts), 40):  # the query count stays dynamic: no recompilation error
+        a = eager.track(eager.prepare(img), pts[:n], eager.prepare(img2))
+        b = compiled.track(compiled.prepare(img), pts[:n], compiled.prepare(img2))
+        np.testing.assert_array_equal(a.status, b.status)
+        ok = a.status == TrackStatus.TRACKED
+        assert ok.mean() > 0.5
+        np.testing.assert_allclose(b.points[ok], a.points[ok], atol=1e-3)
+
+
+def test_compile_failure_is_a_tracker_error(monkeypatch):
+    import torch
+
+    from tracker.errors import TrackerError
+
+    def broken(module, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", broken)
+    with pytest.raises(TrackerError, match="torch.compile failed.*no C.. compiler"):
+        LearnedTracker(compile=True)

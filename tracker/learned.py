@@ -25,7 +25,7 @@ from tracker.base import (
     with_overrides,
 )
 from tracker.checkpoint import load_checkpoint, load_state
-from tracker.errors import CheckpointError, TrackerInputError
+from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
 from tracker.refine import RefineConfig, refine_positions
 
@@ -55,6 +55,9 @@ class LearnedConfig:
     # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
     # 10x slower under load here. None = leave torch's setting.
     num_threads: int | None = 1
+    # torch.compile (inductor; needs a C++ compiler) of the attention stack: ~1/3 less
+    # attention time, outputs equal to ~1e-6, for ~10-40 s of compilation when it loads
+    compile: bool = False
     detection_threshold: float = 0.05  # keypoint heatmap threshold (XFeat's default)
     nms_size: int = 5  # NMS window of the keypoint heatmap (px)
 
@@ -106,6 +109,21 @@ class LearnedTracker(Tracker):
         recommended = bool(blob.get("config", {}).get("use_fine", False))
         self.use_fine = recommended if config.use_fine is None else bool(config.use_fine)
         self.meta = blob.get("meta", {})
+        if config.compile:
+            self._compile_attention()
+
+    def _compile_attention(self) -> None:
+        """`torch.compile` the attention stack, warmed up on small inputs of three sizes so
+        that compilation (and its failures) happen here and the query count stays dynamic."""
+        stack = torch.compile(self.model.attention, dynamic=True)
+        d = self.model.conf["d_model"]
+        try:
+            with torch.inference_mode():
+                for n, m in ((5, 17), (7, 33), (9, 65)):
+                    stack(torch.zeros(1, n, d), torch.zeros(1, m, d))
+        except Exception as exc:  # inductor / C++ compiler failures have many types
+            raise TrackerError(f"LearnedConfig.compile: torch.compile failed ({exc})") from None
+        self.model.attention = stack
 
     # ----------------------------------------------------------------- per frame
     @torch.inference_mode()
