@@ -4,6 +4,7 @@
     python benchmarks/speed.py --frames 30 --trackers klt --json /tmp/s.json
     python benchmarks/speed.py --frames 30 --trackers transformer --in-process \\
         --torch-profile out/speed_profile.txt                          # op-level profile
+    python benchmarks/speed.py --trackers transformer --ours-config '{"compile": true}'
 
 A handheld synthetic sequence (``vo_front.synthetic``, ``--sequence-frames`` long, default
 310) is rendered once into ``--cache`` (default ``out/speed_cache``) and reused; a shorter
