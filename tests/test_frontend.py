@@ -280,3 +280,25 @@ def test_anchored_tracking_tracks_from_the_anchor_frame():
     d = np.array([p - first[int(i)] for i, p in zip(last.ids[old], last.pixels[old], strict=True)])
     np.testing.assert_allclose(np.median(d, axis=0), [-12, 0], atol=0.3)
     assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker(), odometry=None).anchored
+
+
+def test_anchored_tracking_is_one_tracker_call_per_frame_and_refills_on_anchors():
+    world = _world(5)
+    klt = _CountingKLT()
+    cfg = FrontendConfig(anchor_max_age=4, redetect=RedetectConfig(target_tracks=150))
+    odo = RecordingOdometry()
+    fe = Frontend(CAM, cfg, tracker=klt, odometry=odo)
+    frames = [world[40:160, 20 + k : 180 + k].copy() for k in range(12)]
+    results = [fe.process(frames[0], 0.0)]
+    # a third of the tracks die at frame 1: frame 2 becomes an anchor before its age is due
+    odo.outlier_ids = set(results[0].tracks.ids[: len(results[0].tracks) // 3].tolist())
+    results += [fe.process(frames[k], 0.1 * k) for k in range(1, 12)]
+    targets = [dst for _, dst, _ in klt.calls]
+    assert targets == list(range(1, 12))  # one call per frame, no chained second call
+    sources = [src for src, _, _ in klt.calls]
+    born = [k for k, r in enumerate(results) if r.tracks.is_new.any()]
+    assert 2 in born and 1 not in born  # refilled at the early anchor, not on frame 1
+    assert set(born) <= {0} | set(sources)  # new tracks only start on anchor frames
+    assert sources[:3] == [0, 0, 2] and 6 in sources  # anchor age 4: frame 2, then frame 6
+    # every live track is tracked from its position in the anchor frame
+    assert np.isfinite(fe.table.anchor).all()

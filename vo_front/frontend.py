@@ -3,24 +3,29 @@
 One call of `Frontend.process` per frame::
 
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
-          -> tracker.track            (live tracks from the previous frame)
+          -> tracker.track            (live tracks from the anchor or the previous frame)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
-          -> re-detection             (tracker.detect in the regions that lost tracks)
+          -> re-detection             (tracker.detect where tracks were lost; anchored:
+                                       only on the frame that becomes the next anchor)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
           -> end geometric outliers
           -> FrameResult
 
 Anchored tracking (the default for the learned tracker, off for KLT): tracks are moved
 from an *anchor* frame straight into the current frame, not chained frame to frame, so
-the tracker's per-step error does not accumulate; tracks born after the anchor are
-chained from the previous frame until the next anchor (every ``anchor_max_age`` frames,
-or sooner when too few tracks are anchored). Measured on the rendered handheld sequence
-(480x360): the learned tracker's median error vs ground truth after 10 frames is 3.6 px
-chained and 0.8 px anchored; KLT (0.2 px chained) is better chained.
+the tracker's per-step error does not accumulate. Every live track has a position in the
+anchor frame, so one tracker call per frame moves them all: new tracks are detected only
+on the frame that becomes the next anchor (every ``anchor_max_age`` frames, or sooner
+when fewer than ``anchor_min_share`` of the anchor's tracks are left). Until then
+the tracks that end are not replaced. The earlier policy (new tracks every frame, chained
+from the previous frame until the next anchor) needed a second tracker call per frame
+(1.88 calls, 192 vs 130 ms CPU per frame at 640x480, interleaved A/B) and its tracks were
+less accurate against exact ground truth (rendered handheld, seed 1: 4.1 % vs 3.5 % of
+the tracks > 2 px off; mean track length 39.2 vs 41.6 frames). KLT is better chained.
 
 New tracks are detected before the odometry step so that their first observation
 (this frame) reaches the odometry; the regions freed by this frame's outliers are
-refilled in the next frame.
+refilled at the next re-detection.
 
 Bad frames do not stop the front-end: a frame of the wrong size or with a timestamp not
 after the previous frame's is skipped (the result has ``skipped=True``, no pose and a
@@ -46,6 +51,14 @@ from vo_front.tracks import EndedTracks, EndReason, TrackTable
 
 __all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
 
+# Tracker settings the front-end chooses (FrontendConfig.tracker_options override them).
+# The learned tracker's forward-backward check (a second coarse pass) is off here: the
+# geometry already rejects the tracks it would catch. Measured on rendered sequences (seed
+# 1, not the benchmark's): +39 ms CPU per frame at 640x480, surviving tracks no more
+# accurate (illumination: 7.7 % > 2 px either way), ATE 0.0182 vs 0.0166 (illumination),
+# and 1 lost frame on the fast sequence (none without it).
+_TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {"transformer": {"fb_check": False}}
+
 _STATUS_REASON = {
     int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
     int(TrackStatus.LOW_CONFIDENCE): EndReason.LOW_CONFIDENCE,
@@ -59,18 +72,19 @@ class FrontendConfig:
     """Front-end settings; the defaults run the learned tracker with 512 tracks."""
 
     tracker: str = "transformer"  # "transformer" | "klt" (see tracker.registry)
-    tracker_options: dict[str, Any] = field(default_factory=dict)  # passed to create_tracker
+    # passed to create_tracker, over the front-end's own defaults (_TRACKER_DEFAULTS)
+    tracker_options: dict[str, Any] = field(default_factory=dict)
     redetect: RedetectConfig = field(default_factory=RedetectConfig)
     odometry: Any = None  # vo_front.odometry.OdometryConfig; None = its defaults
     max_history: int = 32  # positions kept per track (for tails / velocity)
     # Anchored tracking: track from an anchor frame straight into the current one instead of
-    # chaining frame to frame, so per-step errors do not accumulate (a drift the learned
-    # tracker, with ~0.8 px per step, has and KLT mostly has not). None = on for every
-    # tracker but KLT. A new anchor is taken every anchor_max_age frames, or when fewer
-    # than anchor_min_share of the live tracks are anchored (the rest are chained).
+    # chaining frame to frame, so per-step errors do not accumulate. None = on for every
+    # tracker but KLT. A new anchor, the only frame where new tracks are detected, is taken
+    # every anchor_max_age frames, or when fewer than anchor_min_share of the tracks alive at
+    # the anchor are left.
     anchored: bool | None = None
     anchor_max_age: int = 20
-    anchor_min_share: float = 0.6
+    anchor_min_share: float = 0.8
     min_texture: float = 2.0  # grey-level std below which a frame counts as textureless
 
 
@@ -163,7 +177,10 @@ class Frontend:
         if tracker is None:
             from tracker.registry import create_tracker
 
-            tracker = create_tracker(self.config.tracker, **self.config.tracker_options)
+            options = dict(self.config.tracker_options)
+            if "config" not in options:  # a ready config dataclass is taken as it is
+                options = {**_TRACKER_DEFAULTS.get(self.config.tracker, {}), **options}
+            tracker = create_tracker(self.config.tracker, **options)
         self.tracker = tracker
         if odometry is None:
             from vo_front.odometry import Odometry, OdometryConfig
@@ -175,6 +192,7 @@ class Frontend:
         self.anchored = (getattr(tracker, "name", "") != "klt") if anchored is None else anchored
         self._anchor = None  # anchor frame's features (anchored tracking)
         self._anchor_age = 0
+        self._anchor_tracks = 0  # live tracks when the anchor was taken
         self._prev = None  # previous frame's features
         self._index = 0
         self._last_timestamp: float | None = None
@@ -246,7 +264,8 @@ class Frontend:
         timings["track"] = _ms(t)
 
         t = time.perf_counter()
-        if not textureless:
+        new_anchor = self.anchored and self._new_anchor_due()
+        if not textureless and (new_anchor or not self.anchored):
             found = redetect(self.tracker, feats, self.table.points, self.config.redetect)
             if len(found):
                 self.table.add(found.points)
@@ -282,7 +301,11 @@ class Frontend:
         self._prev = feats
         self._last_timestamp = float(timestamp)
         if self.anchored:
-            self._update_anchor(feats)
+            self._anchor_age += 1
+            if new_anchor:  # this frame is the next anchor: every live track's start
+                self._anchor, self._anchor_age = feats, 0
+                self._anchor_tracks = len(self.table)
+                self.table.set_anchor()
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
         if odo.message:
             notes.append(str(odo.message))
@@ -319,40 +342,22 @@ class Frontend:
 
     # ------------------------------------------------------------------ helpers
     def _track(self, feats) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions, status and confidence of every live track in the current frame.
-
-        Anchored tracks go from the anchor frame straight to ``feats``; the others (born
-        after the anchor, or all tracks without anchoring) from the previous frame.
-        """
+        """Positions, status and confidence of every live track in the current frame: one
+        tracker call, from the anchor frame (anchored) or from the previous frame."""
         table = self.table
-        n = len(table)
-        if not self.anchored or self._anchor is None:
+        if self.anchored and self._anchor is not None:
+            out = self.tracker.track(self._anchor, table.anchor, feats)
+        else:
             out = self.tracker.track(self._prev, table.points, feats)
-            return out.points, out.status, out.confidence
-        points = np.full((n, 2), np.nan, np.float32)
-        status = np.full(n, int(TrackStatus.INVALID), np.uint8)
-        conf = np.zeros(n, np.float32)
-        groups = ((table.anchored, self._anchor, table.anchor), (~table.anchored, self._prev, None))
-        for mask, source, start in groups:
-            if not mask.any():
-                continue
-            src = table.points[mask] if start is None else start[mask]
-            out = self.tracker.track(source, src, feats)
-            points[mask], status[mask], conf[mask] = out.points, out.status, out.confidence
-        return points, status, conf
+        return out.points, out.status, out.confidence
 
-    def _update_anchor(self, feats) -> None:
-        self._anchor_age += 1
-        table = self.table
-        share = float(np.mean(table.anchored)) if len(table) else 0.0
-        if (
+    def _new_anchor_due(self) -> bool:
+        """This frame becomes the anchor: none yet, the anchor is old, or too few tracks."""
+        return (
             self._anchor is None
-            or self._anchor_age >= self.config.anchor_max_age
-            or share < self.config.anchor_min_share
-        ):
-            self._anchor = feats
-            self._anchor_age = 0
-            table.set_anchor()
+            or self._anchor_age + 1 >= self.config.anchor_max_age
+            or len(self.table) < self.config.anchor_min_share * max(self._anchor_tracks, 1)
+        )
 
     def _end_rejected(
         self, points: np.ndarray, status: np.ndarray, confidence: np.ndarray

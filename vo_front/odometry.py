@@ -665,7 +665,8 @@ class Odometry:
         ib_ok = inliers[ib]
         ia, ib = ia[ib_ok], ib[ib_ok]
         if len(ib) < cfg.min_tracks and not ok:
-            return self._lost(index, timestamp, ids, nrm, inliers, timings, len(ib))
+            what = f"{len(ib)} usable tracks"
+            return self._lost(index, timestamp, ids, nrm, inliers, timings, what)
         n1, n2 = kf.normalized[ia], nrm[ib]
         flow = float(np.median(np.linalg.norm(n1 - n2, axis=1)) * self.focal) if len(ib) else 0.0
         rot = epipolar.fit_rotation(n1, n2) if len(ib) >= 3 else None
@@ -698,7 +699,9 @@ class Odometry:
                     self._keyframes[key].moving = False
                     msg += "; keyframe"
                 return self._result(pose, inliers, is_kf, "rotation", msg, timings)
-            return self._lost(index, timestamp, ids, nrm, inliers, timings, int(has.sum()))
+            # the tracks may be fine: the map is gone (e.g. its landmarks left view in a pan)
+            what = f"{int(has.sum())} of {len(ib)} tracks shared with the keyframe have a landmark"
+            return self._lost(index, timestamp, ids, nrm, inliers, timings, what)
         state = "rotation" if rotating else "tracking"
         self._add_frame(timestamp, pose, self._next_kf - 1)
         self._recent.append((index, ids[inliers].copy(), nrm[inliers].copy()))
@@ -895,7 +898,7 @@ class Odometry:
         return ""
 
     # ------------------------------------------------------------------ lost
-    def _lost(self, index, timestamp, ids, nrm, inliers, timings, n) -> OdometryResult:
+    def _lost(self, index, timestamp, ids, nrm, inliers, timings, what: str) -> OdometryResult:
         pose = self._last_pose.copy()
         self._scale_hint = self._speed()
         self._landmarks = {}
@@ -908,10 +911,10 @@ class Odometry:
         self._add_frame(timestamp, pose, None)
         self._reinit_note = "reinitialising after tracking loss"
         if inliers.sum() < self.config.min_tracks:  # blind: the first keyframe waits for tracks
-            msg = f"tracking lost: {n} usable tracks; reinitialising when tracks come back"
+            msg = f"tracking lost: {what}; reinitialising when tracks come back"
             return self._result(pose, inliers, False, "lost", msg, timings)
         self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-        msg = f"tracking lost: {n} usable tracks; reinitialising from this frame"
+        msg = f"tracking lost: {what}; reinitialising from this frame"
         return self._result(pose, inliers, True, "lost", msg, timings)
 
     def _reset_after_error(
@@ -929,7 +932,8 @@ class Odometry:
                 f.keyframe = None
             if f.ref is not None and f.ref not in self._keyframes:
                 f.ref, f.rel = None, None
-        result = self._lost(index, timestamp, ids, nrm, inliers, {}, int(inliers.sum()))
+        what = f"{int(inliers.sum())} usable tracks"
+        result = self._lost(index, timestamp, ids, nrm, inliers, {}, what)
         result.message = (
             f"internal error ({type(exc).__name__}: {exc}), odometry reset; {result.message}"
         )

@@ -165,11 +165,6 @@ class TrackTable:
         self.history = self.history[keep]
         return ended
 
-    @property
-    def anchored(self) -> np.ndarray:
-        """(N,) bool: the track has a position in the current anchor frame."""
-        return np.isfinite(self.anchor).all(axis=1)
-
     def set_anchor(self) -> None:
         """Make the current frame the anchor: every live track's anchor = its position."""
         self.anchor = self.points.copy()
