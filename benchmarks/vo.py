@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import time
 import traceback
@@ -125,6 +126,24 @@ def _weights_meta() -> dict:
         return {"error": str(exc)}
 
 
+def _frontend_meta() -> dict:
+    """The front-end settings that shape the runs (tracking policy, tracker overrides)."""
+    from vo_front.frontend import _TRACKER_DEFAULTS, FrontendConfig
+
+    c = FrontendConfig()
+    return {
+        "tracker_defaults": _TRACKER_DEFAULTS,
+        "anchor_max_age": c.anchor_max_age,
+        "anchor_min_share": c.anchor_min_share,
+        "target_tracks": c.redetect.target_tracks,
+    }
+
+
+def _git_commit() -> str:
+    r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    return r.stdout.strip() if r.returncode == 0 else ""
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
@@ -195,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_frames": args.frames,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
+            "frontend": _frontend_meta(),
+            "git_commit": _git_commit(),
         }
         doc = {"meta": meta, "runs": rows, "table": md, "comparison": cmp}
         args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
