@@ -87,7 +87,8 @@ def render_cached(
 
 
 def build_tracker(name: str, threads: int | None, ours: dict | None = None):
-    """The tracker called ``name`` (``METHODS``) with ``threads`` torch threads; ``ours``
+    """The tracker called ``name`` (``METHODS``) as the front-end builds it
+    (`vo_front.frontend.tracker_options`), with ``threads`` torch threads; ``ours``
     overrides fields of the learned tracker's config (``--ours-config``)."""
     if name == "xfeat_lighterglue":
         from matcher_tracker import XFeatLighterGlueTracker
@@ -96,7 +97,10 @@ def build_tracker(name: str, threads: int | None, ours: dict | None = None):
     from tracker.registry import create_tracker
 
     if name == "transformer":
-        return create_tracker(name, **{"num_threads": threads, **(ours or {})})
+        from vo_front.frontend import tracker_options
+
+        options = tracker_options(name, {"num_threads": threads, **(ours or {})})
+        return create_tracker(name, **options)
     if name == "klt":
         if threads:
             import torch

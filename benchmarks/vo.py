@@ -128,11 +128,11 @@ def _weights_meta() -> dict:
 
 def _frontend_meta() -> dict:
     """The front-end settings that shape the runs (tracking policy, tracker overrides)."""
-    from vo_front.frontend import _TRACKER_DEFAULTS, FrontendConfig
+    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
 
     c = FrontendConfig()
     return {
-        "tracker_defaults": _TRACKER_DEFAULTS,
+        "tracker_defaults": TRACKER_DEFAULTS,
         "anchor_max_age": c.anchor_max_age,
         "anchor_min_share": c.anchor_min_share,
         "target_tracks": c.redetect.target_tracks,

@@ -57,7 +57,17 @@ __all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
 # 1, not the benchmark's): +39 ms CPU per frame at 640x480, surviving tracks no more
 # accurate (illumination: 7.7 % > 2 px either way), ATE 0.0182 vs 0.0166 (illumination),
 # and 1 lost frame on the fast sequence (none without it).
-_TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {"transformer": {"fb_check": False}}
+TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {"transformer": {"fb_check": False}}
+
+
+def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """`create_tracker` keywords of the front-end's tracker ``name``: TRACKER_DEFAULTS under
+    ``options`` (a ready ``config`` dataclass in ``options`` is taken as it is)."""
+    options = dict(options or {})
+    if "config" in options:
+        return options
+    return {**TRACKER_DEFAULTS.get(name, {}), **options}
+
 
 _STATUS_REASON = {
     int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
@@ -72,7 +82,7 @@ class FrontendConfig:
     """Front-end settings; the defaults run the learned tracker with 512 tracks."""
 
     tracker: str = "transformer"  # "transformer" | "klt" (see tracker.registry)
-    # passed to create_tracker, over the front-end's own defaults (_TRACKER_DEFAULTS)
+    # passed to create_tracker, over the front-end's own defaults (TRACKER_DEFAULTS)
     tracker_options: dict[str, Any] = field(default_factory=dict)
     redetect: RedetectConfig = field(default_factory=RedetectConfig)
     odometry: Any = None  # vo_front.odometry.OdometryConfig; None = its defaults
@@ -177,9 +187,7 @@ class Frontend:
         if tracker is None:
             from tracker.registry import create_tracker
 
-            options = dict(self.config.tracker_options)
-            if "config" not in options:  # a ready config dataclass is taken as it is
-                options = {**_TRACKER_DEFAULTS.get(self.config.tracker, {}), **options}
+            options = tracker_options(self.config.tracker, self.config.tracker_options)
             tracker = create_tracker(self.config.tracker, **options)
         self.tracker = tracker
         if odometry is None:
