@@ -25,6 +25,7 @@ from tracker.base import (
     with_overrides,
 )
 from tracker.checkpoint import load_checkpoint, load_state
+from tracker.denoise import denoise
 from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
 from tracker.refine import RefineConfig, refine_positions
@@ -58,13 +59,18 @@ class LearnedConfig:
     # torch.compile (inductor; needs a C++ compiler) of the attention stack: ~1/3 less
     # attention time, outputs equal to ~1e-6, for ~10-40 s of compilation when it loads
     compile: bool = False
+    # noisy frames (estimated noise std above denoise_threshold grey levels; None = never)
+    # are blurred by denoise_sigma px before the backbone (tracker.denoise)
+    denoise_threshold: float | None = 2.0
+    denoise_sigma: float = 0.6
     detection_threshold: float = 0.05  # keypoint heatmap threshold (XFeat's default)
     nms_size: int = 5  # NMS window of the keypoint heatmap (px)
 
 
 @dataclass
 class LearnedFeatures:
-    """Per-frame backbone output (batch of one) and the image it came from."""
+    """Per-frame backbone output (batch of one) and the image it came from (after
+    `tracker.denoise`: the photometric polish works on that image too)."""
 
     image: np.ndarray
     shape: tuple[int, int]
@@ -128,7 +134,8 @@ class LearnedTracker(Tracker):
     # ----------------------------------------------------------------- per frame
     @torch.inference_mode()
     def prepare(self, image: np.ndarray) -> LearnedFeatures:
-        image = check_image(image)
+        cfg = self.config
+        image = denoise(check_image(image), cfg.denoise_threshold, cfg.denoise_sigma)
         x = torch.from_numpy(image).float().div_(255.0)[None, None]
         out = self.backbone(x, with_fine=True)
         return LearnedFeatures(
