@@ -180,3 +180,17 @@ def test_compile_failure_is_a_tracker_error(monkeypatch):
     monkeypatch.setattr(torch, "compile", broken)
     with pytest.raises(TrackerError, match="torch.compile failed.*no C.. compiler"):
         LearnedTracker(compile=True)
+
+
+def test_refine_settings_as_a_dict_and_a_noisy_frame_is_blurred():
+    from tracker.refine import RefineConfig
+
+    trk = LearnedTracker(refine={"max_shift": 5.0})  # as JSON tracker options pass it
+    assert trk.config.refine == RefineConfig(max_shift=5.0)
+    with pytest.raises(TrackerInputError, match="refine"):
+        LearnedTracker(refine={"no_such_field": 1})
+    image = textured()
+    noisy = np.clip(image + np.random.default_rng(0).normal(0, 10, image.shape), 0, 255)
+    noisy = noisy.astype(np.uint8)
+    assert np.array_equal(trk.prepare(image).image, image)  # clean: left alone
+    assert not np.array_equal(trk.prepare(noisy).image, noisy)  # denoised before the backbone

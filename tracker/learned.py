@@ -106,6 +106,11 @@ class LearnedTracker(Tracker):
 
     def __init__(self, config: LearnedConfig | None = None, **overrides) -> None:
         config = with_overrides(config or LearnedConfig(), overrides)
+        if isinstance(config.refine, dict):  # e.g. from JSON tracker options
+            try:
+                config.refine = RefineConfig(**config.refine)
+            except TypeError as exc:
+                raise TrackerInputError(f"LearnedConfig.refine: {exc}") from None
         self.config = config
         if config.num_threads:
             torch.set_num_threads(int(config.num_threads))
