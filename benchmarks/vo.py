@@ -2,11 +2,14 @@
 
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--cache DIR] [--out DIR] [--json OUT.json]
+                            [--seed 0[,4,5 ...]] [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
 note when absent) and rendered sequences of ``--frames`` frames per profile, rendered
-once into ``--cache`` (default ``out/bench_cache``) and reused by later runs.
+once into ``--cache`` (default ``out/bench_cache``) and reused by later runs; ``--seed``
+takes one seed or a comma-separated list (one sequence per profile and seed; with several,
+a per-profile summary over the seeds follows the table, as one rendered sequence's ATE
+swings by tens of percent with small changes).
 Each (sequence, tracker) run goes through `vo_front.cli.run` (the same code path as
 ``vo-front``), leaving its trajectory, tracks and metrics in ``--out/<seq>__<tracker>/``.
 Prints a markdown table; ``--json`` writes every run's metrics.
@@ -17,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
+import statistics
 import subprocess
 import sys
 import time
@@ -117,6 +122,42 @@ def comparison(rows: list[dict], a: str = "transformer", b: str = "klt") -> str:
     return "\n".join(out)
 
 
+def seed_summary(rows: list[dict], a: str = "transformer", b: str = "klt") -> str:
+    """Per rendered profile over its seeds: median ATE % of path of ``a`` and ``b``, on how
+    many seeds ``a``'s ATE is at most ``b``'s, and lost frames summed."""
+    groups: dict[str, dict[str, dict[str, dict]]] = {}
+    for r in rows:
+        m = re.fullmatch(r"(.+)_s(\d+)", r["sequence"])
+        if m and "error" not in r and r.get("ate_percent_of_path") is not None:
+            groups.setdefault(m.group(1), {}).setdefault(m.group(2), {})[r["tracker"]] = r
+    lines = []
+    for name, seeds in groups.items():
+        pairs = [(v[a], v[b]) for v in seeds.values() if a in v and b in v]
+        if len(pairs) < 2:
+            continue
+        med_a = statistics.median(x["ate_percent_of_path"] for x, _ in pairs)
+        med_b = statistics.median(y["ate_percent_of_path"] for _, y in pairs)
+        wins = sum(x["ate_rmse"] <= y["ate_rmse"] for x, y in pairs)
+        lost_a = sum(x["lost_frames"] for x, _ in pairs)
+        lost_b = sum(y["lost_frames"] for _, y in pairs)
+        lines.append(
+            f"- {name} ({len(pairs)} seeds): median ATE {med_a:.2f} vs {med_b:.2f} % of path; "
+            f"{a} ATE <= {b} on {wins} of {len(pairs)}; lost frames {lost_a} vs {lost_b}"
+        )
+    return "\n".join(lines)
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        msg = f"--seed {text!r}: use integers, e.g. 0 or 0,4,5"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("--seed: give at least one seed")
+    return seeds
+
+
 def _weights_meta() -> dict:
     try:
         from tracker.registry import create_tracker
@@ -151,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=300, help="frames per rendered sequence")
     p.add_argument("--size", type=_size, default=(480, 360), help="rendered size WxH")
     p.add_argument("--profiles", default=",".join(PROFILES), help="rendered profiles")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seeds, default=[0], help="rendered seed(s), e.g. 0 or 0,4,5")
     p.add_argument("--max-frames", type=int, default=None, help="cap frames per run")
     p.add_argument(
         "--tracking",
@@ -179,8 +220,9 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     print(f"note: {SHARED / name} absent; skipped", file=sys.stderr)
         if not args.no_rendered:
-            for prof in [s.strip() for s in args.profiles.split(",") if s.strip()]:
-                seqs.append(render_cached(args.cache, prof, args.frames, args.size, args.seed))
+            for seed in args.seed:
+                for prof in [s.strip() for s in args.profiles.split(",") if s.strip()]:
+                    seqs.append(render_cached(args.cache, prof, args.frames, args.size, seed))
 
     rows: list[dict] = []
     for seq in seqs:
@@ -202,9 +244,12 @@ def main(argv: list[str] | None = None) -> int:
             )
     md = table(rows)
     cmp = comparison(rows)
+    over_seeds = seed_summary(rows)
     print(md)
     if cmp:
         print("\ntransformer vs klt:\n" + cmp)
+    if over_seeds:
+        print("\nover the seeds, transformer vs klt:\n" + over_seeds)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         meta = {
@@ -212,12 +257,19 @@ def main(argv: list[str] | None = None) -> int:
             "python": platform.python_version(),
             "rendered_size": list(args.size),
             "rendered_frames": args.frames,
+            "rendered_seeds": args.seed,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
             "frontend": _frontend_meta(),
             "git_commit": _git_commit(),
         }
-        doc = {"meta": meta, "runs": rows, "table": md, "comparison": cmp}
+        doc = {
+            "meta": meta,
+            "runs": rows,
+            "table": md,
+            "comparison": cmp,
+            "seed_summary": over_seeds,
+        }
         args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return 0
 
