@@ -463,3 +463,25 @@ def test_internal_error_resets_to_lost_instead_of_raising(monkeypatch):
     est = odo.trajectory()
     assert len(est) == 50 and np.all(np.isfinite(est.poses))
     np.testing.assert_allclose(est.poses[15], before[15], atol=0.05)  # untouched by the reset
+
+
+@pytest.mark.parametrize("refill", [0, 40])
+def test_map_refill_keeps_tracking_when_the_landmarks_run_out(refill):
+    """A fast pan can outrun keyframe triangulation: with the map gone but the tracks fine,
+    the tracks' first views re-seed it (same scale) instead of a loss and a new map."""
+    poses = _motion("orbit", 60)
+    frames = make_tracks(poses, seed=2)
+    odo = Odometry(CAM, OdometryConfig(refill_min_landmarks=refill))
+    results = [odo.update(*f) for f in frames[:50]]
+    assert results[-1].state == "tracking"
+    odo._landmarks.clear()  # the map ran out
+    results += [odo.update(*f) for f in frames[50:]]
+    states = [r.state for r in results[50:]]
+    if refill == 0:
+        assert states[0] == "lost"
+        return
+    assert set(states) == {"tracking"}, states
+    # the scale carries over: est / true step length after the refill as before it
+    step = np.linalg.norm(np.diff(odo.trajectory().positions, axis=0), axis=1)
+    ratio = step / np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    assert abs(np.median(ratio[50:]) / np.median(ratio[40:49]) - 1.0) < 0.1

@@ -17,7 +17,10 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
 3. afterwards, PnP (RANSAC + LM refinement) against the landmarks gives the pose, so one scale
    is carried along the sequence; landmark reprojection and, for tracks without a landmark,
    the epipolar geometry to their first view flag more outliers. All pixel thresholds scale
-   with the track noise measured from the PnP residuals;
+   with the track noise measured from the PnP residuals. When few tracked points have a
+   landmark (a fast pan outruns keyframe triangulation: tracks die before two keyframes see
+   them), the others are first triangulated between their first view and the previous frame,
+   both posed, so the map keeps its scale instead of being lost and re-initialised;
 4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
    there from their oldest keyframe observation, the gtsam fixed-lag smoother
    (:mod:`geometry.smoother`) refines keyframe poses and landmarks, and the frames since the
@@ -85,6 +88,11 @@ class OdometryConfig:
     init_bundle_adjust: bool = True  # bundle-adjust every frame of the initialisation window
     init_window_keyframes: int = 3  # frames of that window also made keyframes (multi-view start)
     relocalize_after_smoothing: bool = True  # PnP again the frames since the last keyframe
+    # fewer tracked points with a landmark than this: triangulate the others from their first
+    # view and the previous frame before PnP (fast pans outrun keyframe triangulation).
+    # Rendered fast tuning seeds 1-3, learned ATE (m): off 0.255 / 0.542 / 0.017 (KLT lost 3
+    # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost)
+    refill_min_landmarks: int = 80
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
 
@@ -650,6 +658,9 @@ class Odometry:
         cfg = self.config
         kf = self._last_keyframe()
         tic = time.perf_counter()
+        mapped = sum(int(i) in self._landmarks for i in ids[inliers])
+        if mapped < cfg.refill_min_landmarks:
+            self._refill_map()
         ok, pose, pnp_in = self._pnp(ids[inliers], nrm[inliers], self._last_pose)
         timings["pnp"] = 1e3 * (time.perf_counter() - tic)
         if ok:  # median of a 2-D Gaussian error norm is 1.177 sigma
@@ -769,6 +780,41 @@ class Odometry:
             n1 = np.stack([first[int(ids[j])][1] for j in js])
             err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
             inliers[js[err > 1.5 * cfg.epipolar_outlier_px * self._k]] = False
+
+    def _refill_map(self) -> int:
+        """Landmarks for the previous frame's tracks without one, triangulated between their
+        first view and that frame (both posed); returns how many were made.
+
+        In a fast pan the tracks can die before two keyframes see them, so keyframe
+        triangulation alone leaves PnP without a map; these landmarks keep its scale.
+        """
+        if self._prev is None or not self._frames:
+            return 0
+        cfg = self.config
+        ids_p, nrm_p = self._prev
+        last = len(self._frames) - 1
+        groups: dict[int, list[int]] = {}
+        for j, tid in enumerate(ids_p.tolist()):
+            view = self._first_view.get(tid)
+            if tid not in self._landmarks and view is not None and view[0] < last:
+                groups.setdefault(view[0], []).append(j)
+        P_last = _inv(self._frame_pose(self._frames[last]))[:3]
+        made = 0
+        for frame, js in groups.items():
+            js = np.asarray(js)
+            first = np.stack([self._first_view[int(ids_p[j])][1] for j in js])
+            tri = epipolar.triangulate(
+                _inv(self._frame_pose(self._frames[frame]))[:3],
+                P_last,
+                first,
+                nrm_p[js],
+                cfg.triangulation_max_error_px * self._k / self.focal,
+                cfg.triangulation_parallax_deg,
+            )
+            for k in np.flatnonzero(tri.valid):
+                self._landmarks[int(ids_p[js[k]])] = tri.points[k]
+            made += int(tri.valid.sum())
+        return made
 
     def _median_depth(self, pose: np.ndarray, ids: np.ndarray) -> float:
         """Median depth of this frame's landmarks in the camera ``pose`` (inf when none)."""
