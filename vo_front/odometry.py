@@ -91,7 +91,8 @@ class OdometryConfig:
     # fewer tracked points with a landmark than this: triangulate the others from their first
     # view and the previous frame before PnP (fast pans outrun keyframe triangulation).
     # Rendered fast tuning seeds 1-3, learned ATE (m): off 0.255 / 0.542 / 0.017 (KLT lost 3
-    # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost)
+    # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost);
+    # on seeds 6-8, rendered later, mixed (README, Visual odometry)
     refill_min_landmarks: int = 80
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
