@@ -305,3 +305,43 @@ def test_anchored_tracking_is_one_tracker_call_per_frame_and_refills_on_anchors(
     assert sources[:3] == [0, 0, 2] and 6 in sources  # anchor age 4: frame 2, then frame 6
     # every live track is tracked from its position in the anchor frame
     assert np.isfinite(fe.table.anchor).all()
+
+
+def test_flow_outliers_flags_a_jump_among_smooth_steps():
+    from vo_front.frontend import flow_outliers
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([0, 0], [640, 480], (300, 2)).astype(np.float32)
+    # smooth flow: a translation plus a small rotation about the image centre, 0.2 px noise
+    c = pts - [320, 240]
+    steps = np.stack([6 - 0.02 * c[:, 1], -2 + 0.02 * c[:, 0]], axis=1)
+    steps = (steps + rng.normal(0, 0.2, steps.shape)).astype(np.float32)
+    assert not flow_outliers(pts, steps, 8, 3.0).any()
+    jumped = steps.copy()
+    jumped[[5, 77]] += [5.0, 0.0]  # two wrong matches, 5 px off along x
+    assert np.flatnonzero(flow_outliers(pts, jumped, 8, 3.0)).tolist() == [5, 77]
+    assert not flow_outliers(pts[:9], jumped[:9], 8, 3.0).any()  # too few to judge
+
+
+def test_frontend_ends_jumped_tracks_as_flow_outliers():
+    """A track the tracker moves 6 px off its neighbours ends with reason flow_outlier."""
+    from tracker.base import TrackOutput
+    from vo_front.tracks import EndReason
+
+    class JumpingKLT(KLTTracker):  # KLT, but track row 3 lands 6 px right of its match
+        def track(self, prev, points, cur):
+            out = super().track(prev, points, cur)
+            pts = out.points.copy()
+            pts[3] += [6.0, 0.0]
+            return TrackOutput(pts, out.status, out.confidence)
+
+    world = _world()
+    odo = RecordingOdometry()
+    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=150))
+    fe = Frontend(CAM, cfg, tracker=JumpingKLT(), odometry=odo)
+    first = fe.process(world[40:160, 20:180].copy(), 0.0)
+    second = fe.process(world[40:160, 22:182].copy(), 0.1)
+    reasons = dict(zip(second.ended.ids.tolist(), second.ended.reason.tolist(), strict=True))
+    assert reasons.get(int(first.tracks.ids[3])) == EndReason.FLOW_OUTLIER
+    assert list(reasons.values()).count(EndReason.FLOW_OUTLIER) == 1  # the smooth rest stays
+    assert int(first.tracks.ids[3]) not in odo.calls[-1][1].tolist()  # never reached geometry

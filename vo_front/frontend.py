@@ -5,6 +5,7 @@ One call of `Frontend.process` per frame::
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
           -> tracker.track            (live tracks from the anchor or the previous frame)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
+          -> end flow outliers        (a step unlike its neighbours': a jump to a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
                                        only on the frame that becomes the next anchor)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
@@ -96,6 +97,11 @@ class FrontendConfig:
     anchor_max_age: int = 20
     anchor_min_share: float = 0.8
     min_texture: float = 2.0  # grey-level std below which a frame counts as textureless
+    # a track whose last step differs from the median step of its flow_neighbours nearest
+    # tracks by more than flow_outlier_px ends (a jump to a wrong match, which the epipolar
+    # test misses when it runs along the epipolar line); None = off
+    flow_outlier_px: float | None = 3.0
+    flow_neighbours: int = 8
 
 
 @dataclass
@@ -269,6 +275,14 @@ class Frontend:
         elif self._prev is not None and len(self.table):
             pts, status, conf = self._track(feats)
             ended.append(self._end_rejected(pts, status, conf))
+            if self.config.flow_outlier_px is not None:
+                jumped = flow_outliers(
+                    self.table.points - self.table.velocity,
+                    self.table.velocity,
+                    self.config.flow_neighbours,
+                    self.config.flow_outlier_px,
+                )
+                ended.append(self.table.end(jumped, EndReason.FLOW_OUTLIER))
         timings["track"] = _ms(t)
 
         t = time.perf_counter()
@@ -417,6 +431,22 @@ class Frontend:
             image=None,
             tails=[],
         )
+
+
+def flow_outliers(
+    points: np.ndarray, steps: np.ndarray, neighbours: int, threshold: float
+) -> np.ndarray:
+    """Mask of the points (N, 2) whose step (N, 2) differs by more than ``threshold`` px
+    from the median step of their ``neighbours`` nearest points (itself included); all
+    False with fewer than ``neighbours + 2`` points."""
+    n = len(points)
+    if n < neighbours + 2:
+        return np.zeros(n, bool)
+    p = np.asarray(points, np.float32)
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+    near = np.argpartition(d2, neighbours, axis=1)[:, : neighbours + 1]
+    median = np.median(np.asarray(steps, np.float32)[near], axis=1)
+    return np.linalg.norm(steps - median, axis=1) > threshold
 
 
 def _ms(t0: float) -> float:

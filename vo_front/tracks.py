@@ -24,9 +24,10 @@ class EndReason:
     INVALID = "invalid"  # NaN / non-finite prediction, or undistortion failed
     LEFT_IMAGE = "left_image"  # the predicted position lies outside the image
     OUTLIER = "outlier"  # rejected by the essential-matrix RANSAC / odometry
+    FLOW_OUTLIER = "flow_outlier"  # its last step differs from its neighbours' steps
     RESET = "reset"  # dropped by a front-end reset (skipped or textureless frame)
 
-    ALL = (OCCLUDED, LOW_CONFIDENCE, FB_FAILED, INVALID, LEFT_IMAGE, OUTLIER, RESET)
+    ALL = (OCCLUDED, LOW_CONFIDENCE, FB_FAILED, INVALID, LEFT_IMAGE, OUTLIER, FLOW_OUTLIER, RESET)
 
 
 @dataclass
