@@ -61,7 +61,12 @@ def render_cached(cache: Path, profile: str, frames: int, size: tuple[int, int],
 
 
 def run_one(
-    seq: Path, tracker: str, out: Path, max_frames: int | None, tracking: str = "auto"
+    seq: Path,
+    tracker: str,
+    out: Path,
+    max_frames: int | None,
+    tracking: str = "auto",
+    flow_outlier_px: float | None = None,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -70,6 +75,7 @@ def run_one(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
         + ["--tracking", tracking]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
+        + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
     )
     m = cli.run(args)
     lost = int(m.get("states", {}).get("lost", 0))
@@ -200,6 +206,13 @@ def main(argv: list[str] | None = None) -> int:
         default="auto",
         help="front-end tracking mode (auto: anchored for the learned tracker, chained for KLT)",
     )
+    p.add_argument(
+        "--flow-outlier-px",
+        type=float,
+        default=None,
+        metavar="PX",
+        help="front-end flow-outlier check (vo-front --flow-outlier-px; default off)",
+    )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
     p.add_argument("--json", type=Path, default=None, help="write all metrics here")
@@ -230,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             try:
                 out = args.out / f"{seq.name}__{tr}"
-                row = run_one(seq, tr, out, args.max_frames, args.tracking)
+                row = run_one(seq, tr, out, args.max_frames, args.tracking, args.flow_outlier_px)
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
             except Exception as exc:  # a bug in one run: record it, run the others
@@ -258,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_size": list(args.size),
             "rendered_frames": args.frames,
             "rendered_seeds": args.seed,
+            "flow_outlier_px": args.flow_outlier_px,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
             "frontend": _frontend_meta(),

@@ -191,3 +191,14 @@ def test_gt_mode_ignore_runs_without_ground_truth(sequence, tmp_path):
     assert cli.main(argv + ["--max-frames", "4", "--gt-mode", "ignore"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["frames"] == 4 and "ate_rmse" not in m
+
+
+def test_flow_outlier_option_reaches_the_frontend(sequence, tmp_path, capsys):
+    out = tmp_path / "flow"
+    args = [str(sequence), "--tracker", "klt", "--out", str(out), "--quiet", "--no-rerun"]
+    assert cli.main(args + ["--flow-outlier-px", "3", "--max-frames", "8"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["flow_outlier_px"] == 3.0 and m["frames"] == 8
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args([str(sequence), "--flow-outlier-px", "-1"])
+    assert "positive" in capsys.readouterr().err

@@ -337,7 +337,9 @@ def test_frontend_ends_jumped_tracks_as_flow_outliers():
 
     world = _world()
     odo = RecordingOdometry()
-    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=150))
+    cfg = FrontendConfig(
+        tracker="klt", redetect=RedetectConfig(target_tracks=150), flow_outlier_px=3.0
+    )
     fe = Frontend(CAM, cfg, tracker=JumpingKLT(), odometry=odo)
     first = fe.process(world[40:160, 20:180].copy(), 0.0)
     second = fe.process(world[40:160, 22:182].copy(), 0.1)

@@ -1,6 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
+             [--flow-outlier-px PX]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -64,6 +65,16 @@ def _call(observer, method: str, *args) -> None:
         ) from None
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number of pixels")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vo-front",
@@ -88,6 +99,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="move tracks from an anchor frame (anchored) or frame to frame (chained); "
         "auto = anchored for the learned tracker, chained for KLT",
+    )
+    p.add_argument(
+        "--flow-outlier-px",
+        type=_positive,
+        default=None,
+        metavar="PX",
+        help="end tracks whose last step differs from the median of their 8 nearest tracks'"
+        " by more than PX (default: off; see FrontendConfig.flow_outlier_px)",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
@@ -206,7 +225,10 @@ def run(args: argparse.Namespace) -> dict:
         _check_out(out, args.overwrite)
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
     anchored = {"auto": None, "anchored": True, "chained": False}[args.tracking]
-    frontend = Frontend(seq.camera, FrontendConfig(tracker=args.tracker, anchored=anchored))
+    config = FrontendConfig(
+        tracker=args.tracker, anchored=anchored, flow_outlier_px=args.flow_outlier_px
+    )
+    frontend = Frontend(seq.camera, config)
 
     name = Path(seq_path).resolve().name
     metrics = MetricsWriter(
@@ -215,6 +237,7 @@ def run(args: argparse.Namespace) -> dict:
             "sequence": str(Path(seq_path).resolve()),
             "tracker": args.tracker,
             "tracking": "anchored" if frontend.anchored else "chained",
+            "flow_outlier_px": args.flow_outlier_px,
             "sequence_frames": len(seq),
         },
     )

@@ -5,7 +5,7 @@ One call of `Frontend.process` per frame::
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
           -> tracker.track            (live tracks from the anchor or the previous frame)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
-          -> end flow outliers        (a step unlike its neighbours': a jump to a wrong match)
+          -> end flow outliers        (opt-in: a step unlike its neighbours', a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
                                        only on the frame that becomes the next anchor)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
@@ -99,8 +99,10 @@ class FrontendConfig:
     min_texture: float = 2.0  # grey-level std below which a frame counts as textureless
     # a track whose last step differs from the median step of its flow_neighbours nearest
     # tracks by more than flow_outlier_px ends (a jump to a wrong match, which the epipolar
-    # test misses when it runs along the epipolar line); None = off
-    flow_outlier_px: float | None = 3.0
+    # test misses when it runs along the epipolar line); None = off. Off by default: at 3 px
+    # it helped fast motion (rendered tuning seeds) but shortened every track and left the
+    # benchmark's ATE mixed (README, Visual odometry)
+    flow_outlier_px: float | None = None
     flow_neighbours: int = 8
 
 
