@@ -144,7 +144,13 @@ class XFeatLighterGlueTracker(Tracker):
 
     # ----------------------------------------------------------------- tracking
     @torch.inference_mode()
-    def track(self, prev: MatcherFeatures, points: np.ndarray, cur: MatcherFeatures) -> TrackOutput:
+    def track(
+        self,
+        prev: MatcherFeatures,
+        points: np.ndarray,
+        cur: MatcherFeatures,
+        predicted: np.ndarray | None = None,  # not used: the matcher searches every keypoint
+    ) -> TrackOutput:
         self._check_features(prev, "prev")
         self._check_features(cur, "cur")
         pts = check_points(points)

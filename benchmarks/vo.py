@@ -2,7 +2,8 @@
 
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--seed 0[,4,5 ...]] [--cache DIR] [--out DIR] [--json OUT.json]
+                            [--seed 0[,4,5 ...]] [--motion-prior auto|on|off]
+                            [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
 note when absent) and rendered sequences of ``--frames`` frames per profile, rendered
@@ -67,13 +68,14 @@ def run_one(
     max_frames: int | None,
     tracking: str = "auto",
     flow_outlier_px: float | None = None,
+    motion_prior: str = "auto",
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
 
     args = cli.build_parser().parse_args(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
-        + ["--tracking", tracking]
+        + ["--tracking", tracking, "--motion-prior", motion_prior]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
     )
@@ -207,6 +209,12 @@ def main(argv: list[str] | None = None) -> int:
         help="front-end tracking mode (auto: anchored for the learned tracker, chained for KLT)",
     )
     p.add_argument(
+        "--motion-prior",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="front-end motion prior (vo-front --motion-prior; auto: on for KLT only)",
+    )
+    p.add_argument(
         "--flow-outlier-px",
         type=float,
         default=None,
@@ -243,7 +251,15 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             try:
                 out = args.out / f"{seq.name}__{tr}"
-                row = run_one(seq, tr, out, args.max_frames, args.tracking, args.flow_outlier_px)
+                row = run_one(
+                    seq,
+                    tr,
+                    out,
+                    args.max_frames,
+                    args.tracking,
+                    args.flow_outlier_px,
+                    args.motion_prior,
+                )
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
             except Exception as exc:  # a bug in one run: record it, run the others
@@ -272,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_frames": args.frames,
             "rendered_seeds": args.seed,
             "flow_outlier_px": args.flow_outlier_px,
+            "motion_prior": args.motion_prior,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
             "frontend": _frontend_meta(),

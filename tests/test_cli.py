@@ -202,3 +202,11 @@ def test_flow_outlier_option_reaches_the_frontend(sequence, tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args([str(sequence), "--flow-outlier-px", "-1"])
     assert "positive" in capsys.readouterr().err
+
+
+def test_motion_prior_option_reaches_the_frontend(sequence, tmp_path):
+    args = [str(sequence), "--tracker", "klt", "--quiet", "--no-rerun", "--max-frames", "4"]
+    for flag, expected in (("auto", True), ("off", False)):
+        out = tmp_path / flag
+        assert cli.main(args + ["--out", str(out), "--motion-prior", flag]) == 0
+        assert json.loads((out / "metrics.json").read_text())["motion_prior"] is expected

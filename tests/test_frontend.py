@@ -255,9 +255,9 @@ class _CountingKLT(KLTTracker):
         feats.frame = self.frame
         return feats
 
-    def track(self, prev, points, cur):
+    def track(self, prev, points, cur, predicted=None):
         self.calls.append((prev.frame, cur.frame, len(points)))
-        return super().track(prev, points, cur)
+        return super().track(prev, points, cur, predicted)
 
 
 def test_anchored_tracking_tracks_from_the_anchor_frame():
@@ -329,8 +329,8 @@ def test_frontend_ends_jumped_tracks_as_flow_outliers():
     from vo_front.tracks import EndReason
 
     class JumpingKLT(KLTTracker):  # KLT, but track row 3 lands 6 px right of its match
-        def track(self, prev, points, cur):
-            out = super().track(prev, points, cur)
+        def track(self, prev, points, cur, predicted=None):
+            out = super().track(prev, points, cur, predicted)
             pts = out.points.copy()
             pts[3] += [6.0, 0.0]
             return TrackOutput(pts, out.status, out.confidence)
@@ -347,3 +347,44 @@ def test_frontend_ends_jumped_tracks_as_flow_outliers():
     assert reasons.get(int(first.tracks.ids[3])) == EndReason.FLOW_OUTLIER
     assert list(reasons.values()).count(EndReason.FLOW_OUTLIER) == 1  # the smooth rest stays
     assert int(first.tracks.ids[3]) not in odo.calls[-1][1].tolist()  # never reached geometry
+
+
+def test_motion_prior_is_the_last_step_and_new_tracks_take_the_median_step():
+    class PriorKLT(KLTTracker):
+        def __init__(self):
+            super().__init__()
+            self.priors: list[np.ndarray | None] = []
+
+        def track(self, prev, points, cur, predicted=None):
+            self.priors.append(None if predicted is None else predicted.copy())
+            return super().track(prev, points, cur, predicted)
+
+    world = _world(6)
+    frames = [world[40:160, 20 + 3 * k : 180 + 3 * k].copy() for k in range(4)]
+    klt = PriorKLT()
+    fe = Frontend(CAM, FrontendConfig(tracker="klt"), tracker=klt, odometry=RecordingOdometry())
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    assert np.isnan(klt.priors[0]).all()  # frame 1: no track has a step yet
+    before = results[1].tracks  # the table the frame-2 prior was made from
+    prior = klt.priors[1]
+    old = ~before.is_new
+    assert old.sum() > 50 and before.is_new.any()
+    np.testing.assert_allclose(prior[old], before.pixels[old] + before.velocity[old], atol=1e-4)
+    median = np.median(before.velocity[old], axis=0)
+    np.testing.assert_allclose(median, [-3.0, 0.0], atol=0.2)
+    np.testing.assert_allclose(prior[~old], before.pixels[~old] + median, atol=1e-4)
+    fe_off = Frontend(
+        CAM,
+        FrontendConfig(tracker="klt", motion_prior=False),
+        tracker=PriorKLT(),
+        odometry=RecordingOdometry(),
+    )
+    for k, img in enumerate(frames):
+        fe_off.process(img, 0.1 * k)
+    assert fe_off.tracker.priors == [None] * 3
+    assert fe.motion_prior and not fe_off.motion_prior  # default: on for KLT
+
+    class OtherTracker(PriorKLT):
+        name = "other"
+
+    assert not Frontend(CAM, FrontendConfig(), tracker=OtherTracker(), odometry=None).motion_prior

@@ -49,6 +49,28 @@ def test_klt_tracks_known_shift_subpixel():
     assert np.all((out.confidence >= 0) & (out.confidence <= 1))
 
 
+def test_klt_starts_from_the_motion_prior():
+    """Without a pyramid, LK cannot follow a 14 px shift; started 1 px from the truth, it
+    does (predicted rows that are NaN start at the point itself)."""
+    img = textured()
+    trk = KLTTracker(max_level=0, fb_check=False)
+    f1, f2 = trk.prepare(img), trk.prepare(shifted(img, 14.0, 0.0))
+    ys, xs = np.mgrid[30:70:8, 20:90:8]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    truth = pts + [14.0, 0.0]
+
+    def median_err(out):
+        ok = out.status == TrackStatus.TRACKED
+        return np.median(np.linalg.norm(out.points[ok] - truth[ok], axis=1)) if ok.any() else 99
+
+    assert median_err(trk.track(f1, pts, f2)) > 2.0
+    prior = truth + [1.0, -0.5]
+    assert median_err(trk.track(f1, pts, f2, predicted=prior)) < 0.1
+    assert median_err(trk.track(f1, pts, f2, predicted=np.full_like(pts, np.nan))) > 2.0
+    with pytest.raises(TrackerInputError, match="predicted"):
+        trk.track(f1, pts, f2, predicted=prior[:, :1])
+
+
 def test_klt_flags_points_shifted_out_of_image():
     img = textured()
     trk = KLTTracker()

@@ -47,6 +47,30 @@ def test_tracks_a_known_shift(tracker):
     assert np.all((out.confidence >= 0) & (out.confidence <= 1))
 
 
+def test_motion_prior_bounds_the_search(tracker):
+    """A prior at the truth keeps the tracks; a prior 56 px off leaves no point at its true
+    match: each lands within search_radius of its prior or is rejected."""
+    img = textured()
+    m = np.float32([[1, 0, 5.0], [0, 1, 3.0]])
+    img2 = cv2.warpAffine(img, m, (160, 128), borderMode=cv2.BORDER_REFLECT)
+    a, b = tracker.prepare(img), tracker.prepare(img2)
+    ys, xs = np.mgrid[24:100:12, 24:130:12]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    truth = pts + [5.0, 3.0]
+    good = tracker.track(a, pts, b, predicted=truth)
+    ok = good.status == TrackStatus.TRACKED
+    assert ok.mean() > 0.8
+    assert np.median(np.linalg.norm(good.points[ok] - truth[ok], axis=1)) < 3.0
+    off = truth + [56.0, 0.0]
+    bad = tracker.track(a, pts, b, predicted=off)
+    kept = bad.status == TrackStatus.TRACKED
+    radius = tracker.config.search_radius
+    refine = tracker.config.refine.max_shift
+    assert (np.linalg.norm(bad.points[kept] - off[kept], axis=1) <= radius + refine + 1e-3).all()
+    with pytest.raises(TrackerInputError, match="predicted"):
+        tracker.track(a, pts, b, predicted=truth[:3])
+
+
 def test_bad_points_never_crash(tracker):
     f = tracker.prepare(textured())
     empty = tracker.track(f, np.zeros((0, 2), np.float32), f)

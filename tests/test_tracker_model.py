@@ -218,3 +218,22 @@ def test_fine_stage_shapes_and_gradients():
     assert ((out["fine"] - out["coarse"]).abs() <= model.conf["fine_radius"] + 1e-4).all()
     out["fine"].sum().backward()
     assert model.fine.proj_fine.weight.grad is not None
+
+
+def test_search_window_keeps_each_match_near_its_centre():
+    """With a search centre, the coarse match is a cell within the radius (or OCL); a NaN
+    centre searches the whole image, as without one."""
+    torch.manual_seed(0)
+    model = TransformerTracker({"num_layers": 2}).eval()
+    f = F.normalize(torch.randn(1, 64, 6, 8), dim=1)
+    pts = cell_centres(6, 8)[None]
+    with torch.no_grad():
+        free = model.match_coarse(f, pts, f)
+        centres = pts + torch.tensor([24.0, 8.0])  # 3 cells right, 1 down of each truth
+        near = model.match_coarse(f, pts, f, search=(centres, 12.0))
+        nan = model.match_coarse(f, pts, f, search=(torch.full_like(pts, float("nan")), 12.0))
+    assert torch.allclose(free["coarse"], pts, atol=0.5)  # same image: its own cell wins
+    dist = (near["coarse"] - centres).norm(dim=-1)
+    assert bool(((dist <= 12.0 + 1e-4) | near["is_ocl"])[0].all())
+    assert not torch.allclose(near["coarse"], pts, atol=0.5)
+    assert torch.equal(nan["coarse"], free["coarse"])

@@ -84,8 +84,18 @@ class Tracker(abc.ABC):
         """Compute everything needed per frame once (backbone pass / image pyramid)."""
 
     @abc.abstractmethod
-    def track(self, prev: FrameFeatures, points: np.ndarray, cur: FrameFeatures) -> TrackOutput:
-        """Predict where ``points`` of ``prev`` land in ``cur``."""
+    def track(
+        self,
+        prev: FrameFeatures,
+        points: np.ndarray,
+        cur: FrameFeatures,
+        predicted: np.ndarray | None = None,
+    ) -> TrackOutput:
+        """Predict where ``points`` of ``prev`` land in ``cur``.
+
+        ``predicted``: an optional motion prior, (N, 2) expected positions in ``cur`` (a NaN
+        row: none for that point). The learned tracker searches near it, KLT starts there.
+        """
 
     @abc.abstractmethod
     def detect(
@@ -149,6 +159,18 @@ def check_points(points: np.ndarray, argument: str = "points") -> np.ndarray:
             f"{argument}: expected shape (N, 2), got {pts.shape}; pass pixel (x, y) rows"
         )
     return np.ascontiguousarray(pts)
+
+
+def check_prediction(predicted: np.ndarray | None, n: int) -> np.ndarray | None:
+    """Return the motion prior as float32 (n, 2) or None; TrackerInputError on a bad shape."""
+    if predicted is None:
+        return None
+    pred = check_points(predicted, "predicted")
+    if pred.shape != (n, 2):
+        raise TrackerInputError(
+            f"predicted: expected shape ({n}, 2), one row per point, got {pred.shape}"
+        )
+    return pred
 
 
 def check_mask(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:

@@ -20,6 +20,7 @@ from tracker.base import (
     check_image,
     check_mask,
     check_points,
+    check_prediction,
     inside_image,
     select_spread,
     with_overrides,
@@ -70,13 +71,16 @@ class KLTTracker(Tracker):
         image = check_image(image)
         return KLTFeatures(image=image, shape=(int(image.shape[0]), int(image.shape[1])))
 
-    def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray):
+    def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, start: np.ndarray | None = None):
+        """LK of ``pts`` from ``a`` into ``b``, from ``start`` (N, 2) positions if given."""
         win = (self.config.win_size, self.config.win_size)
+        flags = 0 if start is None else cv2.OPTFLOW_USE_INITIAL_FLOW
         nxt, st, _ = cv2.calcOpticalFlowPyrLK(
             a,
             b,
             pts.reshape(-1, 1, 2),
-            None,
+            None if start is None else start.reshape(-1, 1, 2).copy(),
+            flags=flags,
             winSize=win,
             maxLevel=self.config.max_level,
             criteria=self._criteria,
@@ -84,11 +88,18 @@ class KLTTracker(Tracker):
         )
         return nxt.reshape(-1, 2).astype(np.float32), st.reshape(-1).astype(bool)
 
-    def track(self, prev: KLTFeatures, points: np.ndarray, cur: KLTFeatures) -> TrackOutput:
+    def track(
+        self,
+        prev: KLTFeatures,
+        points: np.ndarray,
+        cur: KLTFeatures,
+        predicted: np.ndarray | None = None,
+    ) -> TrackOutput:
         pts = check_points(points)
         n = len(pts)
         if n == 0:
             return TrackOutput.empty()
+        predicted = check_prediction(predicted, n)
         if prev.shape != cur.shape:
             raise TrackerInputError(
                 f"track: image sizes differ ({prev.shape} vs {cur.shape}); "
@@ -102,12 +113,15 @@ class KLTTracker(Tracker):
             return TrackOutput(out_pts, status, confidence)
         idx = np.flatnonzero(valid)
         q = pts[idx]
-        fwd, ok = self._lk(prev.image, cur.image, q)
+        start = None
+        if predicted is not None:  # LK starts at the prior (at the point where it has none)
+            start = np.where(np.isfinite(predicted[idx]), predicted[idx], q)
+        fwd, ok = self._lk(prev.image, cur.image, q, start)
         out_pts[idx] = fwd
         status[idx] = np.where(ok, TrackStatus.TRACKED, TrackStatus.LOW_CONFIDENCE)
         fb_err = np.zeros(len(idx), np.float32)
         if self.config.fb_check and ok.any():
-            back, ok_back = self._lk(cur.image, prev.image, fwd)
+            back, ok_back = self._lk(cur.image, prev.image, fwd, None if start is None else q)
             fb_err = np.linalg.norm(back - q, axis=1)
             fb_err[~ok_back] = np.inf
             failed = ok & ~(fb_err <= self.config.fb_threshold)

@@ -20,6 +20,7 @@ from tracker.base import (
     check_image,
     check_mask,
     check_points,
+    check_prediction,
     inside_image,
     select_spread,
     with_overrides,
@@ -63,6 +64,10 @@ class LearnedConfig:
     # are blurred by denoise_sigma px before the backbone (tracker.denoise)
     denoise_threshold: float | None = 2.0
     denoise_sigma: float = 0.6
+    # with a motion prior (track(..., predicted=)), a point's coarse match is searched only
+    # among the cells within search_radius px of its predicted position (the OCL token
+    # competes as always), so it cannot jump to a look-alike across the image
+    search_radius: float = 32.0
     detection_threshold: float = 0.05  # keypoint heatmap threshold (XFeat's default)
     nms_size: int = 5  # NMS window of the keypoint heatmap (px)
 
@@ -185,9 +190,21 @@ class LearnedTracker(Tracker):
         return f.tokens
 
     @torch.inference_mode()
-    def _run(self, a: LearnedFeatures, pts: np.ndarray, b: LearnedFeatures, fine: bool = True):
+    def _run(
+        self,
+        a: LearnedFeatures,
+        pts: np.ndarray,
+        b: LearnedFeatures,
+        fine: bool = True,
+        predicted: np.ndarray | None = None,
+    ):
         p = torch.from_numpy(pts)[None]
-        out = self.model.match_coarse(a.feats_unit, p, b.feats_unit, tokens2=self._tokens(b))
+        search = None
+        if predicted is not None:
+            search = (torch.from_numpy(predicted)[None], float(self.config.search_radius))
+        out = self.model.match_coarse(
+            a.feats_unit, p, b.feats_unit, tokens2=self._tokens(b), search=search
+        )
         pos = out["coarse"]
         if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))
@@ -198,13 +215,20 @@ class LearnedTracker(Tracker):
             self._is_ocl(out)[0].numpy(),
         )
 
-    def track(self, prev: LearnedFeatures, points: np.ndarray, cur: LearnedFeatures) -> TrackOutput:
+    def track(
+        self,
+        prev: LearnedFeatures,
+        points: np.ndarray,
+        cur: LearnedFeatures,
+        predicted: np.ndarray | None = None,
+    ) -> TrackOutput:
         self._check_features(prev, "prev")
         self._check_features(cur, "cur")
         pts = check_points(points)
         n = len(pts)
         if n == 0:
             return TrackOutput.empty()
+        predicted = check_prediction(predicted, n)
         out_pts = np.full((n, 2), np.nan, np.float32)
         status = np.full(n, TrackStatus.INVALID, np.uint8)
         confidence = np.zeros(n, np.float32)
@@ -212,7 +236,8 @@ class LearnedTracker(Tracker):
         idx = np.flatnonzero(valid)
         if len(idx) == 0:
             return TrackOutput(out_pts, status, confidence)
-        pos, conf, is_ocl = self._run(prev, pts[idx], cur)
+        prior = None if predicted is None else predicted[idx]
+        pos, conf, is_ocl = self._run(prev, pts[idx], cur, predicted=prior)
         st = np.full(len(idx), TrackStatus.TRACKED, np.uint8)
         st[conf < self.config.min_confidence] = TrackStatus.LOW_CONFIDENCE
         st[~inside_image(pos, cur.shape)] = TrackStatus.OCCLUDED

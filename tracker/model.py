@@ -146,10 +146,20 @@ class CoarseMatcher(nn.Module):
         self.ocl_bias = nn.Parameter(torch.tensor(float(conf["ocl_bias"])))
 
     def forward(
-        self, x1: torch.Tensor, x2: torch.Tensor, h: int, w: int, with_log_prob: bool = False
+        self,
+        x1: torch.Tensor,
+        x2: torch.Tensor,
+        h: int,
+        w: int,
+        with_log_prob: bool = False,
+        search: tuple[torch.Tensor, float] | None = None,
     ) -> dict[str, torch.Tensor]:
         """`coarse_decision` of queries ``x1`` (B, N, d) among ``x2`` (B, h*w + 1, d), whose
         last token is OCL; ``with_log_prob`` adds the (B, N, h*w + 1) log-probabilities.
+
+        ``search`` = (centres (B, N, 2) px, radius px): each query competes only among the
+        cells whose centre lies within the radius of its own centre (and the OCL token); a
+        NaN centre searches the whole image. Inference only: training sees every cell.
 
         Runs over blocks of queries (every output is per query, so the blocks are exact):
         the 640x480 logit matrix (512 x 4800) does not fit in the cache, a block does.
@@ -157,10 +167,15 @@ class CoarseMatcher(nn.Module):
         q = F.normalize(x1, dim=-1) / self.log_temperature.exp()
         k = F.normalize(x2, dim=-1)
         k_cells, k_ocl = k[:, :-1].transpose(1, 2), k[:, -1:]
+        grid = cell_centres(h, w, x1.device) if search is not None else None
         blocks = []
         for i in range(0, max(q.shape[1], 1), self.query_block):
             qb = q[:, i : i + self.query_block]
             cells = torch.bmm(qb, k_cells)
+            if search is not None:
+                centres, radius = search
+                d2 = torch.cdist(centres[:, i : i + self.query_block], grid[None]).square_()
+                cells = cells.masked_fill(d2 > radius**2, float("-inf"))
             ocl = (qb * k_ocl).sum(-1) + self.ocl_bias
             block = coarse_decision(cells, ocl, h, w)
             if with_log_prob:
@@ -291,17 +306,18 @@ class TransformerTracker(nn.Module):
         return self.attention.image_self(x2)
 
     def match_coarse(
-        self, f1n, points1, f2n, with_log_prob: bool = False, tokens2=None
+        self, f1n, points1, f2n, with_log_prob: bool = False, tokens2=None, search=None
     ) -> dict[str, torch.Tensor]:
         """`forward_coarse` on unit-normalised maps (a tracker normalises each frame once);
-        ``tokens2``: `image_tokens` (f2n) made earlier, or None."""
+        ``tokens2``: `image_tokens` (f2n) made earlier, or None; ``search``: see
+        `CoarseMatcher.forward`."""
         h1, w1 = f1n.shape[-2:]
         h2, w2 = f2n.shape[-2:]
         desc1 = F.normalize(sample_map(f1n, points1, 8), dim=-1)
         x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
         x2 = self.image_tokens(f2n) if tokens2 is None else tokens2
         x1, x2 = self.attention(x1, x2)
-        out = self.coarse(x1, x2, h2, w2, with_log_prob)
+        out = self.coarse(x1, x2, h2, w2, with_log_prob, search)
         out["query_token"] = x1
         return out
 

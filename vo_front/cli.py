@@ -1,6 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
+             [--motion-prior auto|on|off]
              [--flow-outlier-px PX]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
@@ -99,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="move tracks from an anchor frame (anchored) or frame to frame (chained); "
         "auto = anchored for the learned tracker, chained for KLT",
+    )
+    p.add_argument(
+        "--motion-prior",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="search each track near its constant-velocity position (KLT starts there, the "
+        "learned tracker searches within a radius); auto = on for KLT, off for the learned",
     )
     p.add_argument(
         "--flow-outlier-px",
@@ -226,7 +234,10 @@ def run(args: argparse.Namespace) -> dict:
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
     anchored = {"auto": None, "anchored": True, "chained": False}[args.tracking]
     config = FrontendConfig(
-        tracker=args.tracker, anchored=anchored, flow_outlier_px=args.flow_outlier_px
+        tracker=args.tracker,
+        anchored=anchored,
+        motion_prior={"auto": None, "on": True, "off": False}[args.motion_prior],
+        flow_outlier_px=args.flow_outlier_px,
     )
     frontend = Frontend(seq.camera, config)
 
@@ -237,6 +248,7 @@ def run(args: argparse.Namespace) -> dict:
             "sequence": str(Path(seq_path).resolve()),
             "tracker": args.tracker,
             "tracking": "anchored" if frontend.anchored else "chained",
+            "motion_prior": frontend.motion_prior,
             "flow_outlier_px": args.flow_outlier_px,
             "sequence_frames": len(seq),
         },

@@ -3,7 +3,8 @@
 One call of `Frontend.process` per frame::
 
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
-          -> tracker.track            (live tracks from the anchor or the previous frame)
+          -> tracker.track            (live tracks from the anchor or the previous frame;
+                                       KLT starts at each track's constant-velocity guess)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
           -> end flow outliers        (opt-in: a step unlike its neighbours', a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
@@ -104,6 +105,12 @@ class FrontendConfig:
     # benchmark's ATE mixed (README, Visual odometry)
     flow_outlier_px: float | None = None
     flow_neighbours: int = 8
+    # motion prior: each track is expected at its last position + its last step (a new
+    # track: + the median step of the others); KLT starts its search there, the learned
+    # tracker searches only within LearnedConfig.search_radius of it. None = on for KLT
+    # only. Rendered tuning seeds (README, Visual odometry): KLT better on 7 of 11 (fast
+    # seed 6: 0.224 -> 0.029 m), learned worse on 7 of 11
+    motion_prior: bool | None = None
 
 
 @dataclass
@@ -204,8 +211,10 @@ class Frontend:
             odometry = Odometry(camera, self.config.odometry or OdometryConfig())
         self.odometry = odometry
         self.table = TrackTable(self.config.max_history)
-        anchored = self.config.anchored
-        self.anchored = (getattr(tracker, "name", "") != "klt") if anchored is None else anchored
+        is_klt = getattr(tracker, "name", "") == "klt"
+        anchored, prior = self.config.anchored, self.config.motion_prior
+        self.anchored = not is_klt if anchored is None else bool(anchored)
+        self.motion_prior = is_klt if prior is None else bool(prior)
         self._anchor = None  # anchor frame's features (anchored tracking)
         self._anchor_age = 0
         self._anchor_tracks = 0  # live tracks when the anchor was taken
@@ -369,11 +378,22 @@ class Frontend:
         """Positions, status and confidence of every live track in the current frame: one
         tracker call, from the anchor frame (anchored) or from the previous frame."""
         table = self.table
+        kwargs = {"predicted": self._predicted()} if self.motion_prior else {}
         if self.anchored and self._anchor is not None:
-            out = self.tracker.track(self._anchor, table.anchor, feats)
+            out = self.tracker.track(self._anchor, table.anchor, feats, **kwargs)
         else:
-            out = self.tracker.track(self._prev, table.points, feats)
+            out = self.tracker.track(self._prev, table.points, feats, **kwargs)
         return out.points, out.status, out.confidence
+
+    def _predicted(self) -> np.ndarray:
+        """Constant-velocity positions of the live tracks in the next frame; a new track
+        (no step yet) moves by the median step of the others, NaN when there are none."""
+        table = self.table
+        step = table.velocity.copy()
+        new = table.age < 2
+        if new.any():
+            step[new] = np.median(step[~new], axis=0) if (~new).any() else np.nan
+        return (table.points + step).astype(np.float32)
 
     def _new_anchor_due(self) -> bool:
         """This frame becomes the anchor: none yet, the anchor is old, or too few tracks."""
