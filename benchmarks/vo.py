@@ -2,7 +2,7 @@
 
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--seed 0[,4,5 ...]] [--motion-prior auto|on|off]
+                            [--seed 0[,4,5 ...]] [--motion-prior]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -68,14 +68,15 @@ def run_one(
     max_frames: int | None,
     tracking: str = "auto",
     flow_outlier_px: float | None = None,
-    motion_prior: str = "auto",
+    motion_prior: bool = False,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
 
     args = cli.build_parser().parse_args(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
-        + ["--tracking", tracking, "--motion-prior", motion_prior]
+        + ["--tracking", tracking]
+        + (["--motion-prior"] if motion_prior else [])
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
     )
@@ -210,9 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--motion-prior",
-        choices=("auto", "on", "off"),
-        default="auto",
-        help="front-end motion prior (vo-front --motion-prior; auto: on for KLT only)",
+        action="store_true",
+        help="front-end motion prior (vo-front --motion-prior; default off)",
     )
     p.add_argument(
         "--flow-outlier-px",

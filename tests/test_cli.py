@@ -206,7 +206,7 @@ def test_flow_outlier_option_reaches_the_frontend(sequence, tmp_path, capsys):
 
 def test_motion_prior_option_reaches_the_frontend(sequence, tmp_path):
     args = [str(sequence), "--tracker", "klt", "--quiet", "--no-rerun", "--max-frames", "4"]
-    for flag, expected in (("auto", True), ("off", False)):
-        out = tmp_path / flag
-        assert cli.main(args + ["--out", str(out), "--motion-prior", flag]) == 0
+    for flags, expected in (([], False), (["--motion-prior"], True)):
+        out = tmp_path / str(expected)
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
         assert json.loads((out / "metrics.json").read_text())["motion_prior"] is expected

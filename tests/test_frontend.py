@@ -362,7 +362,8 @@ def test_motion_prior_is_the_last_step_and_new_tracks_take_the_median_step():
     world = _world(6)
     frames = [world[40:160, 20 + 3 * k : 180 + 3 * k].copy() for k in range(4)]
     klt = PriorKLT()
-    fe = Frontend(CAM, FrontendConfig(tracker="klt"), tracker=klt, odometry=RecordingOdometry())
+    cfg = FrontendConfig(tracker="klt", motion_prior=True)
+    fe = Frontend(CAM, cfg, tracker=klt, odometry=RecordingOdometry())
     results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
     assert np.isnan(klt.priors[0]).all()  # frame 1: no track has a step yet
     before = results[1].tracks  # the table the frame-2 prior was made from
@@ -382,9 +383,3 @@ def test_motion_prior_is_the_last_step_and_new_tracks_take_the_median_step():
     for k, img in enumerate(frames):
         fe_off.process(img, 0.1 * k)
     assert fe_off.tracker.priors == [None] * 3
-    assert fe.motion_prior and not fe_off.motion_prior  # default: on for KLT
-
-    class OtherTracker(PriorKLT):
-        name = "other"
-
-    assert not Frontend(CAM, FrontendConfig(), tracker=OtherTracker(), odometry=None).motion_prior

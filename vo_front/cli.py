@@ -1,7 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
-             [--motion-prior auto|on|off]
+             [--motion-prior]
              [--flow-outlier-px PX]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
@@ -103,10 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--motion-prior",
-        choices=("auto", "on", "off"),
-        default="auto",
+        action="store_true",
         help="search each track near its constant-velocity position (KLT starts there, the "
-        "learned tracker searches within a radius); auto = on for KLT, off for the learned",
+        "learned tracker searches within a radius); default off, see FrontendConfig",
     )
     p.add_argument(
         "--flow-outlier-px",
@@ -236,7 +235,7 @@ def run(args: argparse.Namespace) -> dict:
     config = FrontendConfig(
         tracker=args.tracker,
         anchored=anchored,
-        motion_prior={"auto": None, "on": True, "off": False}[args.motion_prior],
+        motion_prior=args.motion_prior,
         flow_outlier_px=args.flow_outlier_px,
     )
     frontend = Frontend(seq.camera, config)
@@ -248,7 +247,7 @@ def run(args: argparse.Namespace) -> dict:
             "sequence": str(Path(seq_path).resolve()),
             "tracker": args.tracker,
             "tracking": "anchored" if frontend.anchored else "chained",
-            "motion_prior": frontend.motion_prior,
+            "motion_prior": args.motion_prior,
             "flow_outlier_px": args.flow_outlier_px,
             "sequence_frames": len(seq),
         },

@@ -4,7 +4,7 @@ One call of `Frontend.process` per frame::
 
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
           -> tracker.track            (live tracks from the anchor or the previous frame;
-                                       KLT starts at each track's constant-velocity guess)
+                                       opt-in: searched near constant-velocity guesses)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
           -> end flow outliers        (opt-in: a step unlike its neighbours', a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
@@ -107,10 +107,10 @@ class FrontendConfig:
     flow_neighbours: int = 8
     # motion prior: each track is expected at its last position + its last step (a new
     # track: + the median step of the others); KLT starts its search there, the learned
-    # tracker searches only within LearnedConfig.search_radius of it. None = on for KLT
-    # only. Rendered tuning seeds (README, Visual odometry): KLT better on 7 of 11 (fast
-    # seed 6: 0.224 -> 0.029 m), learned worse on 7 of 11
-    motion_prior: bool | None = None
+    # tracker searches only within LearnedConfig.search_radius of it. Off by default: it
+    # helped KLT on 7 of 11 rendered tuning sequences but hurt it on the benchmark's, and
+    # hurt the learned tracker on 7 of 11 (README, Visual odometry)
+    motion_prior: bool = False
 
 
 @dataclass
@@ -211,10 +211,8 @@ class Frontend:
             odometry = Odometry(camera, self.config.odometry or OdometryConfig())
         self.odometry = odometry
         self.table = TrackTable(self.config.max_history)
-        is_klt = getattr(tracker, "name", "") == "klt"
-        anchored, prior = self.config.anchored, self.config.motion_prior
-        self.anchored = not is_klt if anchored is None else bool(anchored)
-        self.motion_prior = is_klt if prior is None else bool(prior)
+        anchored = self.config.anchored
+        self.anchored = (getattr(tracker, "name", "") != "klt") if anchored is None else anchored
         self._anchor = None  # anchor frame's features (anchored tracking)
         self._anchor_age = 0
         self._anchor_tracks = 0  # live tracks when the anchor was taken
@@ -378,7 +376,7 @@ class Frontend:
         """Positions, status and confidence of every live track in the current frame: one
         tracker call, from the anchor frame (anchored) or from the previous frame."""
         table = self.table
-        kwargs = {"predicted": self._predicted()} if self.motion_prior else {}
+        kwargs = {"predicted": self._predicted()} if self.config.motion_prior else {}
         if self.anchored and self._anchor is not None:
             out = self.tracker.track(self._anchor, table.anchor, feats, **kwargs)
         else:
