@@ -190,8 +190,16 @@ def _frontend_meta() -> dict:
 
 
 def _git_commit() -> str:
-    r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    return r.stdout.strip() if r.returncode == 0 else ""
+    """HEAD, with "-dirty" when tracked files differ from it ("" outside a git checkout)."""
+
+    def git(*cmd: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", *cmd], cwd=ROOT, capture_output=True, text=True)
+
+    head = git("rev-parse", "HEAD")
+    if head.returncode != 0:
+        return ""
+    dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    return head.stdout.strip() + ("-dirty" if dirty else "")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-real", action="store_true", help="skip ../shared/data sequences")
     p.add_argument("--no-rendered", action="store_true", help="skip rendered sequences")
     args = p.parse_args(argv)
+    # the code that runs: a commit made while the benchmark runs must not be recorded
+    commit, started = _git_commit(), time.strftime("%Y-%m-%d %H:%M:%S")
 
     from tracker.errors import TrackerError
     from vo_front.errors import VoFrontError
@@ -289,10 +299,11 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_seeds": args.seed,
             "flow_outlier_px": args.flow_outlier_px,
             "motion_prior": args.motion_prior,
+            "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
             "frontend": _frontend_meta(),
-            "git_commit": _git_commit(),
+            "git_commit": commit,
         }
         doc = {
             "meta": meta,

@@ -47,3 +47,24 @@ def test_seed_summary_counts_wins_and_lost_frames_per_profile():
         "transformer ATE <= klt on 2 of 3; lost frames 2 vs 1"
     ]
     assert vo.seed_summary(rows[:2]) == ""  # a single seed
+
+
+def test_git_commit_marks_a_modified_tree(tmp_path, monkeypatch):
+    import subprocess
+
+    def git(*cmd):
+        subprocess.run(["git", *cmd], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "a.txt").write_text("one\n")
+    git("add", "a.txt")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "a")
+    monkeypatch.setattr(vo, "ROOT", tmp_path)
+    clean = vo._git_commit()
+    assert len(clean) == 40 and not clean.endswith("-dirty")
+    (tmp_path / "a.txt").write_text("two\n")
+    assert vo._git_commit() == clean + "-dirty"
+    monkeypatch.setattr(vo, "ROOT", tmp_path / "not_a_repo_at_all")
+    (tmp_path / "not_a_repo_at_all").mkdir()
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
+    assert vo._git_commit() == ""
