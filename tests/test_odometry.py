@@ -485,3 +485,27 @@ def test_map_refill_keeps_tracking_when_the_landmarks_run_out(refill):
     step = np.linalg.norm(np.diff(odo.trajectory().positions, axis=0), axis=1)
     ratio = step / np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
     assert abs(np.median(ratio[50:]) / np.median(ratio[40:49]) - 1.0) < 0.1
+
+
+@pytest.mark.parametrize("coast", [True, False])
+def test_fallback_coasts_at_the_last_velocity(coast):
+    """PnP without a map while panning and walking: the rotation fallback moves the centre
+    on at the steady velocity of the last frames (off: it stays at the keyframe's)."""
+    poses = np.stack([_pose(np.array([0.04 * i, 0.0, 0.0]), 0.012 * i) for i in range(42)])
+    frames = make_tracks(poses, seed=2, surround=True)
+    odo = Odometry(CAM, OdometryConfig(fallback_velocity=coast))
+    results = [odo.update(*f) for f in frames[:40]]
+    assert results[-1].state == "tracking"
+    odo._landmarks.clear()  # the map and the tracks' first views are gone: PnP must fail
+    odo._first_view.clear()
+    fallback = odo.update(*frames[40])
+    assert fallback.state == "rotation"
+    c = np.stack([r.pose[:3, 3] for r in results[-5:]])  # frames 35-39
+    step = (c[-1] - c[0]) / 4
+    miss = np.linalg.norm(fallback.pose[:3, 3] - (c[-1] + step)) / np.linalg.norm(step)
+    if coast:
+        assert "last velocity" in fallback.message
+        assert miss < 0.05  # one more step, the same as the last ones
+    else:
+        assert "keyframe centre" in fallback.message
+        assert miss > 0.9  # held at a past keyframe's centre

@@ -109,7 +109,7 @@ class FrontendConfig:
     # track: + the median step of the others); KLT starts its search there, the learned
     # tracker searches only within LearnedConfig.search_radius of it. Off by default: it
     # helped KLT on 7 of 11 rendered tuning sequences but hurt it on the benchmark's, and
-    # hurt the learned tracker on 7 of 11 (README, Visual odometry)
+    # hurt the learned tracker on 9 of 11 (README, Visual odometry)
     motion_prior: bool = False
 
 

@@ -27,7 +27,8 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
    previous keyframe are re-localised against the smoothed landmarks;
 5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept); turning with a
    camera centre that stays put (relative to the scene depth) is "rotation" (with too few
-   landmarks the camera rotates about the keyframe centre); too few tracks / PnP inliers is
+   landmarks for PnP: the fitted rotation, the centre moving on at the last frames' velocity,
+   so a fast pan keeps a baseline for the map refill); too few tracks / PnP inliers is
    "lost": the last pose is kept and a new map is initialised from there. While fewer than
    ``min_tracks`` tracks exist (a covered lens, blank frames) nothing is initialised and no
    keyframe is made: the state stays "lost" until tracks come back. Last line of defence: an
@@ -85,6 +86,10 @@ class OdometryConfig:
     rotation_max_baseline: float = 0.005  # mapped: camera moved less than this x median depth
     rotation_min_deg: float = 0.5
     rotation_fallback_px: float = 2.0  # PnP failed: rotation about the keyframe if this fits
+    # in that fallback the camera centre moves on at the last frames' velocity, so tracks keep
+    # a baseline and the map refill can triangulate them (False: the centre stays at the
+    # keyframe's, and in a fast pan the map starves until tracking is lost)
+    fallback_velocity: bool = True
     init_bundle_adjust: bool = True  # bundle-adjust every frame of the initialisation window
     init_window_keyframes: int = 3  # frames of that window also made keyframes (multi-view start)
     relocalize_after_smoothing: bool = True  # PnP again the frames since the last keyframe
@@ -189,6 +194,7 @@ class Odometry:
         self._next_kf = 0
         self._landmarks: dict[int, np.ndarray] = {}  # track id -> world point
         self._state = "initializing"
+        self._coasting = False  # the last frame's centre was extrapolated (fallback_velocity)
         self._initialized = False
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
@@ -318,6 +324,7 @@ class Odometry:
 
     def _result(self, pose, inliers, is_kf, state, message, timings) -> OdometryResult:
         self._state = state
+        self._coasting = False  # set again by a coasting fallback after this
         lids = np.fromiter(self._landmarks.keys(), dtype=np.int64, count=len(self._landmarks))
         pts = np.stack([self._landmarks[i] for i in lids]) if len(lids) else np.zeros((0, 3))
         return OdometryResult(
@@ -703,14 +710,26 @@ class Odometry:
             if fits and len(ib) >= cfg.min_tracks:
                 pose = kf.pose.copy()
                 pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
+                # coast only out of translation: after turning in place, the centre stays
+                moving = self._state == "tracking" or self._coasting
+                centre = self._coasted_centre(timestamp) if cfg.fallback_velocity else None
+                centre = centre if moving else None
+                if centre is None:
+                    msg = "rotation only: too few landmarks, rotation about the keyframe centre"
+                else:  # the refill can triangulate tracks seen from here on coasted poses
+                    pose[:3, 3] = centre
+                    self._remember_first_views(ids, nrm, inliers)
+                    msg = "too few landmarks: rotation fitted, centre at the last velocity"
+                msg += f" (rotation fit {rot_resid:.2f} px)"
                 self._add_frame(timestamp, pose, self._next_kf - 1)
-                msg = "rotation only: too few landmarks, rotation about the keyframe centre"
                 is_kf = len(ib) < cfg.keyframe_track_ratio * len(kf.ids)
                 if is_kf:
                     key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-                    self._keyframes[key].moving = False
+                    self._keyframes[key].moving = centre is not None
                     msg += "; keyframe"
-                return self._result(pose, inliers, is_kf, "rotation", msg, timings)
+                result = self._result(pose, inliers, is_kf, "rotation", msg, timings)
+                self._coasting = centre is not None
+                return result
             # the tracks may be fine: the map is gone (e.g. its landmarks left view in a pan)
             what = f"{int(has.sum())} of {len(ib)} tracks shared with the keyframe have a landmark"
             return self._lost(index, timestamp, ids, nrm, inliers, timings, what)
@@ -766,12 +785,9 @@ class Odometry:
         groups: dict[int, list[int]] = {}
         for j in np.flatnonzero(inliers):
             tid = int(ids[j])
-            if tid in self._landmarks:
-                continue
-            if tid in first:
+            if tid not in self._landmarks and tid in first:
                 groups.setdefault(first[tid][0], []).append(j)
-            else:
-                first[tid] = (len(self._frames), nrm[j].copy())
+        self._remember_first_views(ids, nrm, inliers)
         for frame, js in groups.items():
             rel = _inv(pose) @ self._frames[frame].pose  # camera_T_first
             if np.linalg.norm(rel[:3, 3]) == 0:
@@ -781,6 +797,13 @@ class Odometry:
             n1 = np.stack([first[int(ids[j])][1] for j in js])
             err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
             inliers[js[err > 1.5 * cfg.epipolar_outlier_px * self._k]] = False
+
+    def _remember_first_views(self, ids, nrm, inliers) -> None:
+        """The frame about to be added is the first view of the unmapped tracks without one."""
+        for j in np.flatnonzero(inliers):
+            tid = int(ids[j])
+            if tid not in self._landmarks and tid not in self._first_view:
+                self._first_view[tid] = (len(self._frames), nrm[j].copy())
 
     def _refill_map(self) -> int:
         """Landmarks for the previous frame's tracks without one, triangulated between their
@@ -985,6 +1008,24 @@ class Odometry:
             f"internal error ({type(exc).__name__}: {exc}), odometry reset; {result.message}"
         )
         return result
+
+    def _coasted_centre(self, timestamp: float, frames: int = 4) -> np.ndarray | None:
+        """Camera centre at ``timestamp`` moving on at the mean velocity of the last
+        ``frames`` steps, if that velocity is steady: within half its size of the mean over
+        the ``frames`` steps before (a camera that stopped gives PnP noise, not a velocity).
+        None otherwise, or with too few frames."""
+        if len(self._frames) < 2 * frames + 1:
+            return None
+        picked = [self._frames[-1 - k * frames] for k in (2, 1, 0)]
+        t = [f.timestamp for f in picked]
+        c = [self._frame_pose(f)[:3, 3] for f in picked]
+        if not (t[0] < t[1] < t[2]):
+            return None
+        v_before = (c[1] - c[0]) / (t[1] - t[0])
+        v = (c[2] - c[1]) / (t[2] - t[1])
+        if not np.linalg.norm(v - v_before) <= 0.5 * np.linalg.norm(v):
+            return None
+        return c[2] + v * (timestamp - t[2])
 
     def _speed(self) -> float | None:
         """Median map units per second of the last keyframe steps made while translating."""
