@@ -1,5 +1,7 @@
 """Odometry on synthetic track sequences with exact ground truth."""
 
+import re
+
 import cv2
 import numpy as np
 import pytest
@@ -509,3 +511,24 @@ def test_fallback_coasts_at_the_last_velocity(coast):
     else:
         assert "keyframe centre" in fallback.message
         assert miss > 0.9  # held at a past keyframe's centre
+
+
+@pytest.mark.parametrize("parallax", [0.75, 0.3])
+def test_refill_parallax_sets_how_short_a_baseline_reseeds_the_map(parallax):
+    """A far scene and tracks only 3 frames old when the map runs out: a 0.3 deg refill
+    re-seeds the map from that short baseline, the 0.75 deg keyframe angle barely does."""
+    poses = np.stack([_pose(np.array([0.03 * i, 0.0, 0.0]), 0.01 * i) for i in range(46)])
+    frames = make_tracks(poses, seed=2, surround=True)
+    odo = Odometry(CAM, OdometryConfig(refill_parallax_deg=parallax))
+    for f in frames[:40]:
+        odo.update(*f)
+    _, ids, _, nrm = frames[37]
+    odo._landmarks.clear()  # the map ran out; every track was first seen 3 frames ago
+    odo._first_view = {int(t): (37, n.copy()) for t, n in zip(ids, nrm, strict=True)}
+    first = odo.update(*frames[40])
+    assert first.state == "tracking"
+    pnp_inliers = int(re.search(r"(\d+) PnP inliers", first.message).group(1))
+    if parallax < 0.5:
+        assert pnp_inliers > 150
+    else:
+        assert pnp_inliers < 50

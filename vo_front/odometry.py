@@ -99,6 +99,11 @@ class OdometryConfig:
     # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost);
     # on seeds 6-8, rendered later, mixed (README, Visual odometry)
     refill_min_landmarks: int = 80
+    # least ray angle of a refill landmark. 0.3 keeps the map fed in fast pans of a far
+    # scene (17 rendered validation sequences, README: learned fast lost frames 2 -> 0, KLT
+    # 8 -> 1) but, without a guard yet, also triangulates noise while turning in place
+    # (test_long_turn_then_reinitialised_map_keeps_the_scale fails), so it stays at 0.75
+    refill_parallax_deg: float = 0.75
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
 
@@ -833,7 +838,7 @@ class Odometry:
                 first,
                 nrm_p[js],
                 cfg.triangulation_max_error_px * self._k / self.focal,
-                cfg.triangulation_parallax_deg,
+                cfg.refill_parallax_deg,
             )
             for k in np.flatnonzero(tri.valid):
                 self._landmarks[int(ids_p[js[k]])] = tri.points[k]
