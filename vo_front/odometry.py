@@ -99,11 +99,10 @@ class OdometryConfig:
     # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost);
     # on seeds 6-8, rendered later, mixed (README, Visual odometry)
     refill_min_landmarks: int = 80
-    # least ray angle of a refill landmark. 0.3 keeps the map fed in fast pans of a far
-    # scene (17 rendered validation sequences, README: learned fast lost frames 2 -> 0, KLT
-    # 8 -> 1) but, without a guard yet, also triangulates noise while turning in place
-    # (test_long_turn_then_reinitialised_map_keeps_the_scale fails), so it stays at 0.75
-    refill_parallax_deg: float = 0.75
+    # least ray angle of a refill landmark, used where the camera moved at least tan(angle)
+    # x the scene depth since the track's first view (else the keyframe angle: turning in
+    # place, low angles are track noise). Fast pans of a far scene starve the map at 0.75
+    refill_parallax_deg: float = 0.3
     use_smoother: bool = True
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
 
@@ -200,6 +199,7 @@ class Odometry:
         self._landmarks: dict[int, np.ndarray] = {}  # track id -> world point
         self._state = "initializing"
         self._coasting = False  # the last frame's centre was extrapolated (fallback_velocity)
+        self._scene_depth = np.inf  # median landmark depth at the last PnP pose
         self._initialized = False
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
@@ -679,6 +679,8 @@ class Odometry:
         if ok:  # median of a 2-D Gaussian error norm is 1.177 sigma
             sigma = self._last_pnp_median_px / 1.177
             self._noise_px = 0.7 * self._noise_px + 0.3 * sigma
+            depth = self._median_depth(pose, ids[inliers])
+            self._scene_depth = depth if np.isfinite(depth) else self._scene_depth
         sel = np.flatnonzero(inliers)
         has = np.array([int(i) in self._landmarks for i in ids[sel]], dtype=bool)
         if ok:
@@ -827,18 +829,25 @@ class Odometry:
             view = self._first_view.get(tid)
             if tid not in self._landmarks and view is not None and view[0] < last:
                 groups.setdefault(view[0], []).append(j)
-        P_last = _inv(self._frame_pose(self._frames[last]))[:3]
+        T_last = self._frame_pose(self._frames[last])
         made = 0
         for frame, js in groups.items():
             js = np.asarray(js)
             first = np.stack([self._first_view[int(ids_p[j])][1] for j in js])
+            T_first = self._frame_pose(self._frames[frame])
+            # a ray angle below the keyframe one only where the camera moved enough for it
+            # at the scene's depth: turning in place, such angles are track noise
+            baseline = float(np.linalg.norm(T_last[:3, 3] - T_first[:3, 3]))
+            angle = min(cfg.refill_parallax_deg, cfg.triangulation_parallax_deg)
+            if baseline < np.tan(np.deg2rad(angle)) * self._scene_depth:
+                angle = cfg.triangulation_parallax_deg
             tri = epipolar.triangulate(
-                _inv(self._frame_pose(self._frames[frame]))[:3],
-                P_last,
+                _inv(T_first)[:3],
+                _inv(T_last)[:3],
                 first,
                 nrm_p[js],
                 cfg.triangulation_max_error_px * self._k / self.focal,
-                cfg.refill_parallax_deg,
+                angle,
             )
             for k in np.flatnonzero(tri.valid):
                 self._landmarks[int(ids_p[js[k]])] = tri.points[k]
