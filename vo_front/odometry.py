@@ -20,7 +20,8 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
    with the track noise measured from the PnP residuals. When few tracked points have a
    landmark (a fast pan outruns keyframe triangulation: tracks die before two keyframes see
    them), the others are first triangulated between their first view and the previous frame,
-   both posed, so the map keeps its scale instead of being lost and re-initialised;
+   both posed (down to a 0.3 deg ray angle where the camera moved enough for it at the
+   scene's depth), so the map keeps its scale instead of being lost and re-initialised;
 4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
    there from their oldest keyframe observation, the gtsam fixed-lag smoother
    (:mod:`geometry.smoother`) refines keyframe poses and landmarks, and the frames since the
