@@ -31,13 +31,18 @@ def test_shipped_weights_load_via_registry(tracker):
     assert tracker.name == "transformer"
 
 
-def test_tracks_a_known_shift(tracker):
+def shifted_pair(tracker, dx=5.0, dy=3.0):
+    """Features of a textured image and of it shifted by (dx, dy), and a grid of points."""
     img = textured()
-    m = np.float32([[1, 0, 5.0], [0, 1, 3.0]])
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
     img2 = cv2.warpAffine(img, m, (160, 128), borderMode=cv2.BORDER_REFLECT)
-    a, b = tracker.prepare(img), tracker.prepare(img2)
     ys, xs = np.mgrid[24:100:12, 24:130:12]
     pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    return tracker.prepare(img), tracker.prepare(img2), pts
+
+
+def test_tracks_a_known_shift(tracker):
+    a, b, pts = shifted_pair(tracker)
     out = tracker.track(a, pts, b)
     assert out.points.shape == pts.shape and out.status.dtype == np.uint8
     ok = out.status == TrackStatus.TRACKED
@@ -50,12 +55,7 @@ def test_tracks_a_known_shift(tracker):
 def test_motion_prior_bounds_the_search(tracker):
     """A prior at the truth keeps the tracks; a prior 56 px off leaves no point at its true
     match: each lands within search_radius of its prior or is rejected."""
-    img = textured()
-    m = np.float32([[1, 0, 5.0], [0, 1, 3.0]])
-    img2 = cv2.warpAffine(img, m, (160, 128), borderMode=cv2.BORDER_REFLECT)
-    a, b = tracker.prepare(img), tracker.prepare(img2)
-    ys, xs = np.mgrid[24:100:12, 24:130:12]
-    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)
+    a, b, pts = shifted_pair(tracker)
     truth = pts + [5.0, 3.0]
     good = tracker.track(a, pts, b, predicted=truth)
     ok = good.status == TrackStatus.TRACKED
