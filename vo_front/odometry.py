@@ -720,8 +720,8 @@ class Odometry:
                 pose[:3, :3] = kf.pose[:3, :3] @ rot.R.T
                 # coast only out of translation: after turning in place, the centre stays
                 moving = self._state == "tracking" or self._coasting
-                centre = self._coasted_centre(timestamp) if cfg.fallback_velocity else None
-                centre = centre if moving else None
+                coast = cfg.fallback_velocity and moving
+                centre = self._coasted_centre(timestamp) if coast else None
                 if centre is None:
                     msg = "rotation only: too few landmarks, rotation about the keyframe centre"
                 else:  # the refill can triangulate tracks seen from here on coasted poses
