@@ -322,6 +322,22 @@ def test_short_tracks_before_initialisation_still_get_poses():
     )
 
 
+def test_every_frame_of_a_long_initialisation_window_gets_a_pose():
+    """Regression: trimming the waiting window to ``init_max_frames`` sliced with a negative
+    start once it held more than half of them, so frames 1-8 of a 38-frame wait (rendered
+    handheld seed 10, exact tracks) were dropped and kept the rotation-only waiting pose."""
+    poses = _motion("move_stop", 90, step=0.008)  # slow: the map waits 41 frames
+    frames = make_tracks(poses, seed=4, noise_px=0.1, end_prob=0.0)
+    odo, results = run(frames)
+    first_map = next(i for i, r in enumerate(results) if r.message.startswith("initialised"))
+    assert 30 < first_map < OdometryConfig().init_max_frames
+    est, gt = odo.trajectory(), gt_traj(poses)
+    scale, R, t = estimate_alignment(est, gt)
+    err = np.linalg.norm(scale * est.positions @ R.T + t - gt.positions, axis=1)
+    waited = np.linalg.norm(gt.positions[first_map] - gt.positions[0])
+    assert err[: first_map + 1].max() < 0.1 * waited, err[: first_map + 1].round(4)
+
+
 def test_noisy_tracks_scale_the_thresholds():
     """2 px track noise: fixed thresholds (tuned for ~0.5 px) drop a third of the good tracks,
     the measured noise scales them up and keeps the accuracy."""

@@ -358,7 +358,7 @@ class Odometry:
         # the reference is chosen, so the reference (and every frame it is posed with) stays
         # in the window until the map is built from it
         keep = cfg.init_max_frames - 1
-        self._pending = self._pending[len(self._pending) - keep :] if keep else []
+        self._pending = self._pending[-keep:] if keep else []
         ref = self._init_reference(ids, inliers)
         if ref is None:
             return self._restart_init(index, timestamp, ids, nrm, inliers, timings)
