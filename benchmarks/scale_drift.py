@@ -1,6 +1,7 @@
 """Where a monocular run loses its scale: landmark depth against the rendered depth maps.
 
-    python benchmarks/scale_drift.py SEQ [--tracker transformer|klt] [--every 10] [--json OUT]
+    python benchmarks/scale_drift.py SEQ [--tracker transformer|klt|truth] [--noise PX [--drift]]
+                                         [--every 10] [--json OUT]
 
 ``SEQ`` is a rendered sequence (``python -m vo_front.synthetic``: it has depth maps). For
 every frame, each landmark the front-end has for a live track gets a depth ratio: its
@@ -10,6 +11,11 @@ the map's scale at that frame (constant for a run without scale drift). A landma
 the older ones in the same frame says whether new landmarks are born at the map's scale
 (1.0) or nearer (< 1, the scale shrinks) or farther. The table prints, per ``--every``
 frames, the scale, its change since the previous row, and the new-vs-old ratio.
+
+``--tracker truth`` runs the odometry on the rendered ground-truth tracks
+(:class:`vo_front.synthetic.truth_tracker.TruthTracker`), exact or with ``--noise`` px of
+Gaussian noise per axis (``--drift``: added to every frame-to-frame step, a random walk): the
+odometry's own share of the drift. The last line gives the ATE of the run.
 """
 
 from __future__ import annotations
@@ -48,20 +54,42 @@ def depth_ratios(result, depth: np.ndarray) -> dict[int, float]:
     return out
 
 
-def run(seq_path: Path, tracker: str, frames: int | None = None) -> list[dict]:
-    """Per frame: index, state, median depth ratio, and new / old landmark ratios."""
+def make_frontend(seq_path: Path, camera, tracker: str, noise_px: float = 0.0, drift=False):
+    """The front-end for ``tracker`` (``"truth"``: on the sequence's ground-truth tracks)."""
     from vo_front.frontend import Frontend, FrontendConfig
+
+    if tracker != "truth":
+        return Frontend(camera, FrontendConfig(tracker=tracker))
+    from vo_front.synthetic.truth_tracker import TruthTracker
+
+    truth = TruthTracker(seq_path, noise_px=noise_px, drift=drift)
+    return Frontend(camera, FrontendConfig(tracker="klt", anchored=False), tracker=truth)
+
+
+def run(
+    seq_path: Path,
+    tracker: str,
+    frames: int | None = None,
+    noise_px: float = 0.0,
+    drift: bool = False,
+) -> tuple[list[dict], dict]:
+    """Per frame: index, state, median depth ratio, and new / old landmark ratios; and the
+    run's trajectory metrics (ATE after Sim(3) alignment, as ``vo-front`` reports them)."""
+    from vo_front.outputs import compute_metrics
     from vo_front.sequences import open_sequence
     from vo_front.synthetic.tracks import SequenceGroundTruth
 
     seq = open_sequence(seq_path)
     truth = SequenceGroundTruth(seq_path)
-    frontend = Frontend(seq.camera, FrontendConfig(tracker=tracker))
+    frontend = make_frontend(seq_path, seq.camera, tracker, noise_px, drift)
     seen: set[int] = set()
     rows = []
+    stamps, gt_poses = [], []
     for i in range(len(seq) if frames is None else min(frames, len(seq))):
         frame = seq[i]
         result = frontend.process(frame.image, frame.timestamp)
+        stamps.append(result.timestamp)
+        gt_poses.append(frame.gt_pose)
         ratios = depth_ratios(result, truth.depth(i))
         new = [r for t, r in ratios.items() if t not in seen]
         old = [r for t, r in ratios.items() if t in seen]
@@ -76,7 +104,10 @@ def run(seq_path: Path, tracker: str, frames: int | None = None) -> list[dict]:
                 "new_vs_old": float(np.median(new) / np.median(old)) if new and old else None,
             }
         )
-    return rows
+    traj = frontend.trajectory()
+    where = {float(t): k for k, t in enumerate(traj.timestamps)}
+    est = np.stack([traj.poses[where[float(t)]] for t in stamps])
+    return rows, compute_metrics(np.asarray(stamps), est, np.stack(gt_poses))
 
 
 def table(rows: list[dict], every: int) -> str:
@@ -107,7 +138,9 @@ def table(rows: list[dict], every: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequence", type=Path, help="rendered sequence folder (with depth maps)")
-    p.add_argument("--tracker", choices=("transformer", "klt"), default="transformer")
+    p.add_argument("--tracker", choices=("transformer", "klt", "truth"), default="transformer")
+    p.add_argument("--noise", type=float, default=0.0, help="truth: track noise, px per axis")
+    p.add_argument("--drift", action="store_true", help="truth: noise on every step (random walk)")
     p.add_argument("--frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--every", type=int, default=10, help="frames per table row")
     p.add_argument("--json", type=Path, default=None, help="write the per-frame rows here")
@@ -116,14 +149,24 @@ def main(argv: list[str] | None = None) -> int:
     from vo_front.errors import VoFrontError
 
     try:
-        rows = run(args.sequence, args.tracker, args.frames)
-    except VoFrontError as exc:
+        rows, metrics = run(args.sequence, args.tracker, args.frames, args.noise, args.drift)
+    except (VoFrontError, ValueError) as exc:
         print(f"scale_drift.py: error: {exc}", file=sys.stderr)
         return 2
     print(table(rows, max(1, args.every)))
+    ate, pct = metrics.get("ate_rmse"), metrics.get("ate_percent_of_path")
+    if ate is not None:
+        print(f"ATE {ate:.4f} m ({pct:.2f} % of the {metrics['path_length']:.2f} m path)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"sequence": str(args.sequence), "tracker": args.tracker, "frames": rows}
+        doc = {
+            "sequence": str(args.sequence),
+            "tracker": args.tracker,
+            "noise_px": args.noise if args.tracker == "truth" else None,
+            "drift": args.drift if args.tracker == "truth" else None,
+            "metrics": metrics,
+            "frames": rows,
+        }
         args.json.write_text(json.dumps(doc, indent=1))
     return 0
 

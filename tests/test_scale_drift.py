@@ -50,3 +50,20 @@ def test_run_on_a_rendered_sequence(tmp_path, capsys):
 def test_a_sequence_without_depth_is_a_clear_error(tmp_path, capsys):
     assert scale_drift.main([str(tmp_path / "nothing")]) == 2
     assert "scale_drift.py: error:" in capsys.readouterr().err
+
+
+def test_truth_tracker_run_reports_the_odometry_alone(tmp_path, capsys):
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    seq = render_sequence(
+        tmp_path / "seq", SyntheticConfig(frames=20, width=240, height=180, profile="forward")
+    )
+    out = tmp_path / "drift.json"
+    argv = [str(seq), "--tracker", "truth", "--noise", "0.2", "--drift", "--json", str(out)]
+    assert scale_drift.main(argv) == 0
+    assert "ATE " in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert doc["noise_px"] == 0.2 and doc["drift"] is True
+    assert doc["metrics"]["ate_rmse"] < 0.05 * doc["metrics"]["path_length"]
+    assert scale_drift.main([str(seq), "--tracker", "truth", "--noise", "-1"]) == 2
+    assert "noise_px must be >= 0" in capsys.readouterr().err
