@@ -1,0 +1,307 @@
+"""Map initialisation of :class:`vo_front.odometry.Odometry` (step 2 of its docstring).
+
+The methods of :class:`Initialisation` run on the odometry's state (frames, keyframes,
+landmarks, the waiting window); ``Odometry`` inherits them.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from geometry import epipolar
+from geometry.smoother import bundle_adjust
+from vo_front.odometry_base import OdometryResult, _angle_deg, _inv, _match
+
+
+class Initialisation:
+    """Waiting for parallax, the first map, and posing the frames of the waiting window."""
+
+    def _initialize(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
+        cfg = self.config
+        if inliers.sum() < cfg.min_tracks:  # blind: no keyframe, the window waits
+            pose = self._last_pose.copy()
+            self._add_frame(timestamp, pose, None)
+            msg = (
+                f"lost: {int(inliers.sum())} usable tracks of {cfg.min_tracks}; waiting for"
+                " tracks to initialise"
+            )
+            return self._result(pose, inliers, False, "lost", msg, timings)
+        if self._init_kf is None:
+            pose = self._last_pose.copy()
+            self._add_frame(timestamp, pose, None)
+            self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+            note = self._reinit_note or "first keyframe; waiting for parallax"
+            return self._result(pose, inliers, True, "initializing", note, timings)
+        # the window holds at most init_max_frames frames, this one included: trim it before
+        # the reference is chosen, so the reference (and every frame it is posed with) stays
+        # in the window until the map is built from it
+        keep = cfg.init_max_frames - 1
+        self._pending = self._pending[-keep:] if keep else []
+        ref = self._init_reference(ids, inliers)
+        if ref is None:
+            return self._restart_init(index, timestamp, ids, nrm, inliers, timings)
+        ref_index, ref_ids, ref_nrm, ia, ib = ref
+        ref_pose = self._frames[ref_index].pose
+        n1, n2 = ref_nrm[ia], nrm[ib]
+        rot = epipolar.fit_rotation(n1, n2)
+        flow = np.median(np.linalg.norm(n1 - n2, axis=1)) * self.focal
+        residual = np.median(rot.residual) * self.focal
+        # pose while waiting: rotation only about the reference (never invented translation)
+        pose = ref_pose.copy()
+        if flow >= cfg.stationary_flow_px:
+            pose[:3, :3] = ref_pose[:3, :3] @ rot.R.T
+        self._add_frame(timestamp, pose, None)
+        self._pending.append((index, ids[inliers].copy(), nrm[inliers].copy()))
+        parallax_deg = np.rad2deg(residual / self.focal)
+        if parallax_deg < cfg.init_gate_parallax_deg:
+            state, what = "initializing", "too little parallax"
+            if flow < cfg.stationary_flow_px:
+                state, what = "stationary", "stationary"
+            elif residual < cfg.rotation_parallax_px and _angle_deg(rot.R) > cfg.rotation_min_deg:
+                state, what = "rotation", "rotation only"
+            msg = (
+                f"initializing: {what}, rotation-compensated parallax {parallax_deg:.2f} deg"
+                f" of {cfg.init_gate_parallax_deg}"
+            )
+            return self._result(pose, inliers, False, state, msg, timings)
+        tic = time.perf_counter()
+        ess = epipolar.estimate_essential(n1, n2, cfg.ransac_threshold_px, self.focal)
+        if not ess.success:
+            return self._result(pose, inliers, False, "initializing", ess.message, timings)
+        rel = epipolar.recover_pose(
+            ess.E,
+            n1,
+            n2,
+            ess.inliers,
+            inlier_threshold=cfg.ransac_threshold_px / self.focal * 2,
+            adaptive=True,
+        )
+        timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
+        if not rel.success:
+            return self._result(pose, inliers, False, "initializing", rel.message, timings)
+        sigma_e, sigma_r = self._model_sigmas(rel, n1, n2)
+        if not sigma_r > cfg.init_min_model_ratio * sigma_e:
+            state = "rotation" if _angle_deg(rot.R) > cfg.rotation_min_deg else "initializing"
+            msg = (
+                f"initializing: a rotation explains the tracks (residual sigma {sigma_r:.2f} px"
+                f" vs {sigma_e:.2f} px with a translation, ratio below {cfg.init_min_model_ratio})"
+            )
+            return self._result(pose, inliers, False, state, msg, timings)
+        scale, scale_note = self._init_scale(timestamp, self._frames[ref_index].timestamp)
+        T21 = rel.T  # current_T_reference
+        T21[:3, 3] *= scale
+        tri = epipolar.triangulate(
+            np.eye(4)[:3],
+            T21[:3],
+            n1,
+            n2,
+            cfg.triangulation_max_error_px / self.focal,
+            cfg.triangulation_parallax_deg,
+        )
+        good = tri.valid & rel.inliers
+        ray_angle = np.rad2deg(np.median(tri.parallax[rel.inliers & (tri.depth > 0)]))
+        if not ray_angle >= cfg.init_min_parallax_deg:
+            msg = (
+                f"initializing: too little parallax, median ray angle {ray_angle:.2f} deg"
+                f" of {cfg.init_min_parallax_deg}"
+            )
+            return self._result(pose, inliers, False, "initializing", msg, timings)
+        if good.sum() < cfg.init_min_landmarks:
+            msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
+            return self._result(pose, inliers, False, "initializing", msg, timings)
+        # accept: the reference and the current frame are the first two keyframes of the map
+        inliers[ib[~rel.inliers]] = False
+        pose = ref_pose @ _inv(T21)
+        pts_w = tri.points[good] @ ref_pose[:3, :3].T + ref_pose[:3, 3]
+        for tid, X in zip(ref_ids[ia[good]], pts_w, strict=True):
+            self._landmarks[int(tid)] = X
+        # every frame of the window gets a pose: PnP, extending the map backwards in time
+        poses = self._resolve_window({ref_index: ref_pose, index: pose}, ids, nrm, inliers)
+        if cfg.init_bundle_adjust and len(poses) > 2:
+            tic = time.perf_counter()
+            poses = self._adjust_window(poses, ref_index, index, ids[inliers], nrm[inliers])
+            timings["bundle_adjust"] = 1e3 * (time.perf_counter() - tic)
+        kf0 = self._keyframes[self._init_kf]
+        if kf0.frame != ref_index and kf0.frame in poses:
+            # keep the window's first frame where it was (identity, or the pose before a loss)
+            anchor = kf0.pose @ _inv(poses[kf0.frame])
+            poses = {i: anchor @ T for i, T in poses.items()}
+            R, t = anchor[:3, :3], anchor[:3, 3]
+            self._landmarks = {tid: R @ X + t for tid, X in self._landmarks.items()}
+        for i, T in poses.items():
+            self._frames[i].pose = T.copy()
+        if ref_index == kf0.frame:
+            first = self._init_kf
+        else:
+            first = self._new_keyframe(ref_index, poses[ref_index], ref_ids, ref_nrm)
+        self._keyframes[self._init_kf].pose = self._frames[kf0.frame].pose.copy()
+        self._keyframes[first].pose = poses[ref_index].copy()
+        # frames between the two become keyframes too (evenly spaced, as many as the lag
+        # allows) so that the smoother starts with the window's multi-view constraints
+        views = {i: (a, b) for i, a, b in self._pending}
+        between = sorted(i for i in poses if ref_index < i < index and i in views)
+        room = min(self.config.init_window_keyframes, self.config.smoother.lag_keyframes - 2)
+        if len(between) > room:
+            between = [between[int(j)] for j in np.linspace(0, len(between) - 1, room)]
+        keys = [first]
+        for i in between:
+            keys.append(self._new_keyframe(i, poses[i], *views[i]))
+        key = self._new_keyframe(index, poses[index], ids[inliers], nrm[inliers])
+        keys.append(key)
+        for i in poses:
+            fr = self._frames[i]
+            if fr.keyframe is None:
+                ref_key = max((k for k in keys if self._keyframes[k].frame <= i), default=first)
+                fr.ref = ref_key
+                fr.rel = _inv(self._keyframes[ref_key].pose) @ fr.pose
+        smsg = self._start_smoother(keys)
+        if self.config.relocalize_after_smoothing:  # window frames follow the smoothed map
+            self._recent = [v for v in self._pending if self._frames[v[0]].keyframe is None]
+            self._relocalize_recent(index)
+        self._recent = []
+        self._pending = []
+        self._initialized = True
+        msg = (
+            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg,"
+            f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
+        )
+        self._reinit_note = ""
+        return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+
+    def _init_reference(self, ids, inliers):
+        """Oldest frame of the initialisation window sharing enough tracks with this frame.
+
+        Candidates are the first keyframe and the frames seen since; returns ``(frame index,
+        ids, normalized, ia, ib)`` with matches ``ids_ref[ia] == ids[ib]``, or None when even
+        the newest candidate shares fewer than ``min_tracks``.
+        """
+        cfg = self.config
+        kf0 = self._keyframes[self._init_kf]
+        cands = [(kf0.frame, kf0.ids, kf0.normalized)] + self._pending
+        need = max(cfg.min_tracks, int(1.5 * cfg.init_min_landmarks))
+        good_ids = ids[inliers]
+        best = None
+        for index, rids, rnrm in cands:
+            ia, jb = _match(rids, good_ids)
+            ib = np.flatnonzero(inliers)[jb]
+            if len(ib) >= need:
+                return index, rids, rnrm, ia, ib
+            if len(ib) >= cfg.min_tracks and (best is None or len(ib) > len(best[4])):
+                best = (index, rids, rnrm, ia, ib)
+        return best
+
+    def _model_sigmas(self, rel, n1: np.ndarray, n2: np.ndarray) -> tuple[float, float]:
+        """Robust track-noise sigmas (px) under the essential and the rotation-only model, over
+        every finite match (no inlier selection, which would favour E): the Sampson distance is
+        ~|N(0, s^2)| (median 0.674 s), the rotation's transfer error a 2-D error with noise in
+        both views (median 1.665 s)."""
+        m = np.all(np.isfinite(n1), axis=1) & np.all(np.isfinite(n2), axis=1)
+        E = epipolar.essential_from_pose(rel.R, rel.t)
+        sampson = np.abs(epipolar.sampson_error(E, n1[m], n2[m]))
+        sigma_e = float(np.median(sampson)) * self.focal / 0.6745
+        sigma_r = float(np.median(epipolar.fit_rotation(n1[m], n2[m]).residual)) * self.focal
+        return sigma_e, sigma_r / 1.665
+
+    def _restart_init(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
+        pose = self._last_pose.copy()
+        self._add_frame(timestamp, pose, None)
+        self._pending = []
+        self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        msg = "initializing: too few tracks left in the initialisation window; new first keyframe"
+        return self._result(pose, inliers, True, "initializing", msg, timings)
+
+    def _init_scale(self, timestamp: float, ref_timestamp: float) -> tuple[float, str]:
+        """Length of the initial baseline: 1 for the first map; after a loss, the old speed."""
+        if not self._reinit_note:
+            return 1.0, ""
+        dt = timestamp - ref_timestamp
+        scale = self._scale_hint * dt if self._scale_hint is not None else np.nan
+        if not np.isfinite(scale) or scale <= 0:
+            return 1.0, "; new map scale NOT aligned to the previous one (no speed estimate)"
+        return float(scale), "; scale aligned to the previous map by its last speed"
+
+    def _resolve_window(
+        self, poses: dict[int, np.ndarray], ids: np.ndarray, nrm: np.ndarray, inliers: np.ndarray
+    ) -> dict[int, np.ndarray]:
+        """Poses of the initialisation window's frames by PnP against the new landmarks.
+
+        ``poses`` holds the two frames the map was built from (the current one is ``ids``,
+        ``nrm``). Frames are visited newest first; one whose tracks have too few landmarks gets
+        more, triangulated from the frames already posed (short tracks die before the map
+        exists, so the map is extended backwards in time).
+        """
+        kf0 = self._keyframes[self._init_kf]
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        cur = max(poses)
+        views[cur] = (ids[inliers], nrm[inliers])
+        known = {i: views[i] for i in poses}
+        for j in sorted(views, reverse=True):
+            if j in poses:
+                continue
+            vid, vnrm = views[j]
+            ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
+            if not ok:
+                self._extend_map(vid, known, poses)
+                ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
+            if ok:
+                poses[j] = T
+                known[j] = views[j]
+        return poses
+
+    def _adjust_window(self, poses, ref_index, index, ids, nrm) -> dict[int, np.ndarray]:
+        """Bundle adjustment of the window's posed frames and landmarks (fixes the two-view
+        ambiguity of a small initial baseline); the reference stays, the first baseline keeps
+        its length."""
+        kf0 = self._keyframes[self._init_kf]
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        views[index] = (ids, nrm)
+        obs = []
+        for f in poses:
+            vid, vnrm = views[f]
+            for tid, uv in zip(vid, vnrm, strict=True):
+                if int(tid) in self._landmarks:
+                    obs.append((f, int(tid), uv))
+        poses, self._landmarks = bundle_adjust(
+            poses,
+            self._landmarks,
+            obs,
+            self.focal,
+            fixed=ref_index,
+            scale_pair=(ref_index, index),
+            config=self.config.smoother,
+        )
+        return poses
+
+    def _extend_map(self, ids: np.ndarray, known: dict, poses: dict[int, np.ndarray]) -> None:
+        """Triangulate tracks in ``ids`` without a landmark from the posed frames that saw them."""
+        cfg = self.config
+        todo = {int(i) for i in ids if int(i) not in self._landmarks}
+        if not todo or len(known) < 2:
+            return
+        near = min(known)  # the posed frame closest in time: shares most tracks
+        ids_n, nrm_n = known[near]
+        for far in sorted(known, reverse=True):  # widest baseline first
+            if far == near or not todo:
+                continue
+            ids_f, nrm_f = known[far]
+            ia, ib = _match(ids_n, ids_f)
+            keep = np.array([int(i) in todo for i in ids_n[ia]], dtype=bool)
+            ia, ib = ia[keep], ib[keep]
+            if len(ia) == 0:
+                continue
+            tri = epipolar.triangulate(
+                _inv(poses[near])[:3],
+                _inv(poses[far])[:3],
+                nrm_n[ia],
+                nrm_f[ib],
+                cfg.triangulation_max_error_px * self._k / self.focal,
+                cfg.triangulation_parallax_deg,
+            )
+            for k in np.flatnonzero(tri.valid):
+                tid = int(ids_n[ia[k]])
+                self._landmarks[tid] = tri.points[k]
+                todo.discard(tid)
