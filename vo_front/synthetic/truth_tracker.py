@@ -5,7 +5,7 @@ tracks the odometry alone is measured; with ``noise_px`` it shows how the odomet
 to track noise of a known kind and size::
 
     from vo_front.synthetic.truth_tracker import TruthTracker
-    frontend = Frontend(seq.camera, FrontendConfig(anchored=False),
+    frontend = Frontend(seq.camera, FrontendConfig(tracker="klt", anchored=False),
                         tracker=TruthTracker("seq/", noise_px=0.3, drift=True))
 
 Frames must be passed to ``prepare`` in sequence order, starting at frame 0 (the front-end
