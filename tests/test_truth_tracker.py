@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from geometry.metrics import ate_rmse, path_length
+from geometry.trajectory import Trajectory
 from tracker.base import TrackStatus
 from tracker.errors import TrackerInputError
 from vo_front.frontend import Frontend, FrontendConfig
@@ -62,9 +64,6 @@ def test_odometry_on_exact_tracks_is_exact(rendered):
     )
     stamps = [frontend.process(seq[i].image, seq[i].timestamp).timestamp for i in range(len(seq))]
     assert len(stamps) == len(seq)
-    from geometry.metrics import ate_rmse, path_length
-    from geometry.trajectory import Trajectory
-
     gt = Trajectory(np.asarray(stamps), np.stack([seq[i].gt_pose for i in range(len(seq))]))
     assert ate_rmse(frontend.trajectory(), gt) < 1e-3 * path_length(gt)
 
