@@ -1,4 +1,6 @@
-"""A gtsam fixed-lag smoother over keyframe poses and the landmarks they observe.
+"""Smoother settings, and a gtsam fixed-lag smoother over keyframe poses and the landmarks
+they observe (the alternative to the default sliding-window bundle adjustment of
+:mod:`geometry.window_ba`; :func:`make_smoother` builds the one the settings name).
 
 Variables are keyframe poses ``x<k>`` (``world_T_camera``) and landmarks ``l<id>`` (world
 points); each observation is a ``GenericProjectionFactorCal3_S2`` with a robust (Huber or
@@ -19,14 +21,17 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-__all__ = ["KeyframeSmoother", "SmootherConfig", "bundle_adjust"]
+__all__ = ["KeyframeSmoother", "SmootherConfig", "bundle_adjust", "make_smoother"]
 
 
 @dataclass
 class SmootherConfig:
     """Settings of :class:`KeyframeSmoother`."""
 
-    lag_keyframes: int = 10  # keyframes kept in the optimisation window
+    lag_keyframes: int = 12  # keyframes kept in the optimisation window
+    # "window" backend: keyframes before the window kept, held at their poses; their
+    # observations of the window's landmarks still constrain them (long tracks: long baselines)
+    held_keyframes: int = 12
     pixel_sigma: float = 1.0  # observation noise, px
     robust: str = "huber"  # "huber" | "cauchy" | "none"
     robust_k: float = 1.5  # kernel width in sigmas
@@ -34,10 +39,12 @@ class SmootherConfig:
     scale_sigma: float = 1e-3  # first-baseline range factor, map units
     odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
     odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
-    iterations: int = 4
-    # "batch": BatchFixedLagSmoother (Levenberg-Marquardt, the default: robust to weak
-    # landmarks); "isam2": IncrementalFixedLagSmoother (measured similar accuracy, ~30 % faster)
-    backend: str = "batch"
+    iterations: int = 10  # Levenberg-Marquardt iterations per update, at most
+    # "window": sliding-window bundle adjustment (geometry.window_ba, the default: no marginal
+    # factors, so no scale locked in by early linearisation); fixed-lag smoothers:
+    # "batch": BatchFixedLagSmoother (Levenberg-Marquardt: robust to weak landmarks); "isam2":
+    # IncrementalFixedLagSmoother (measured similar accuracy to batch, ~30 % faster)
+    backend: str = "window"
     # weak prior on each new landmark, sigma = this x its distance to the first camera seeing it:
     # keeps a landmark that drifts behind a camera (its projection factors then give no
     # information) from making the marginalisation indeterminate
@@ -47,6 +54,31 @@ class SmootherConfig:
     # marginal of every dropped keyframe densely with landmarks (measured 100 -> 600 ms per
     # update at 8 keyframes x 350 landmarks).
     marginalize_landmarks_early: bool = True
+
+
+def make_smoother(focal: float, config: SmootherConfig | None = None):
+    """The smoother ``config.backend`` names: a :class:`geometry.window_ba.WindowBundleAdjuster`
+    for ``"window"``, else a :class:`KeyframeSmoother`; both have the same interface."""
+    config = config or SmootherConfig()
+    if config.backend == "window":
+        from geometry.window_ba import WindowBundleAdjuster  # it imports this module
+
+        return WindowBundleAdjuster(focal, config)
+    return KeyframeSmoother(focal, config)
+
+
+def pixel_noise(cfg: SmootherConfig):
+    """Observation noise of a projection factor: ``pixel_sigma``, robust as ``cfg.robust``."""
+    base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
+    if cfg.robust == "none":
+        return base
+    kernels = {
+        "huber": gtsam.noiseModel.mEstimator.Huber,
+        "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
+    }
+    if cfg.robust not in kernels:
+        raise ValueError(f"robust must be 'huber', 'cauchy' or 'none', got {cfg.robust!r}")
+    return gtsam.noiseModel.Robust.Create(kernels[cfg.robust].Create(cfg.robust_k), base)
 
 
 def _X(k: int) -> int:
@@ -63,7 +95,7 @@ class KeyframeSmoother:
     def __init__(self, focal: float, config: SmootherConfig | None = None):
         if not focal > 0:
             raise ValueError(f"focal must be > 0 (pixels), got {focal}")
-        self.config = cfg = config or SmootherConfig()
+        self.config = cfg = config or SmootherConfig(backend="batch")
         if cfg.lag_keyframes < 2:
             raise ValueError(f"lag_keyframes must be >= 2, got {cfg.lag_keyframes}")
         self.focal = float(focal)
@@ -78,18 +110,11 @@ class KeyframeSmoother:
             params.relinearizeSkip = 1
             self._smoother = gtsam.IncrementalFixedLagSmoother(cfg.lag_keyframes - 0.5, params)
         else:
-            raise ValueError(f"backend must be 'batch' or 'isam2', got {cfg.backend!r}")
-        base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
-        if cfg.robust == "huber":
-            est = gtsam.noiseModel.mEstimator.Huber.Create(cfg.robust_k)
-            self._pix_noise = gtsam.noiseModel.Robust.Create(est, base)
-        elif cfg.robust == "cauchy":
-            est = gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.robust_k)
-            self._pix_noise = gtsam.noiseModel.Robust.Create(est, base)
-        elif cfg.robust == "none":
-            self._pix_noise = base
-        else:
-            raise ValueError(f"robust must be 'huber', 'cauchy' or 'none', got {cfg.robust!r}")
+            raise ValueError(
+                f"KeyframeSmoother backend must be 'batch' or 'isam2', got {cfg.backend!r} "
+                "(make_smoother builds the 'window' one)"
+            )
+        self._pix_noise = pixel_noise(cfg)
         self._graph = gtsam.NonlinearFactorGraph()
         self._values = gtsam.Values()
         self._stamps: dict[int, float] = {}
@@ -302,13 +327,7 @@ def bundle_adjust(
     if not use:
         return dict(poses), dict(points)
     K = gtsam.Cal3_S2(focal, focal, 0.0, 0.0, 0.0)
-    base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
-    if cfg.robust == "none":
-        pix = base
-    else:
-        mk = gtsam.noiseModel.mEstimator
-        est = (mk.Huber if cfg.robust == "huber" else mk.Cauchy).Create(cfg.robust_k)
-        pix = gtsam.noiseModel.Robust.Create(est, base)
+    pix = pixel_noise(cfg)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     seen_frames = set()
     for f, lid, uv in observations:

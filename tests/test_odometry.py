@@ -284,9 +284,9 @@ def test_non_finite_points_are_outliers():
 
 
 def test_smoother_failure_is_reported_and_recovered(monkeypatch):
-    from geometry.smoother import KeyframeSmoother
+    from geometry.window_ba import WindowBundleAdjuster
 
-    real_update, calls = KeyframeSmoother.update, {"n": 0}
+    real_update, calls = WindowBundleAdjuster.update, {"n": 0}
 
     def flaky(self):
         calls["n"] += 1
@@ -294,7 +294,7 @@ def test_smoother_failure_is_reported_and_recovered(monkeypatch):
             raise RuntimeError("\nIndeterminate linear system detected (simulated)")
         real_update(self)
 
-    monkeypatch.setattr(KeyframeSmoother, "update", flaky)
+    monkeypatch.setattr(WindowBundleAdjuster, "update", flaky)
     poses = _motion("orbit", 60)
     odo, results = run(make_tracks(poses))
     msgs = [r.message for r in results]
@@ -518,7 +518,7 @@ def test_fallback_coasts_at_the_last_velocity(coast):
     odo._first_view.clear()
     fallback = odo.update(*frames[40])
     assert fallback.state == "rotation"
-    c = np.stack([r.pose[:3, 3] for r in results[-5:]])  # frames 35-39
+    c = odo.trajectory().positions[35:40]  # their best (smoothed) poses, as the coasting uses
     step = (c[-1] - c[0]) / 4
     miss = np.linalg.norm(fallback.pose[:3, 3] - (c[-1] + step)) / np.linalg.norm(step)
     if coast:

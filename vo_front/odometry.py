@@ -23,9 +23,10 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
    both posed (down to a 0.3 deg ray angle where the camera moved enough for it at the
    scene's depth), so the map keeps its scale instead of being lost and re-initialised;
 4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
-   there from their oldest keyframe observation, the gtsam fixed-lag smoother
-   (:mod:`geometry.smoother`) refines keyframe poses and landmarks, and the frames since the
-   previous keyframe are re-localised against the smoothed landmarks;
+   there from their oldest keyframe observation, a gtsam bundle adjustment over the last
+   keyframes (:mod:`geometry.window_ba`; a fixed-lag smoother, :mod:`geometry.smoother`, is
+   the alternative) refines keyframe poses and landmarks, and the frames since the previous
+   keyframe are re-localised against the smoothed landmarks;
 5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept); turning with a
    camera centre that stays put (relative to the scene depth) is "rotation" (with too few
    landmarks for PnP: the fitted rotation, the centre moving on at the last frames' velocity,
@@ -51,7 +52,8 @@ import cv2
 import numpy as np
 
 from geometry import epipolar
-from geometry.smoother import KeyframeSmoother
+from geometry.smoother import KeyframeSmoother, make_smoother
+from geometry.window_ba import WindowBundleAdjuster
 from vo_front.odometry_base import (
     OdometryConfig,
     OdometryResult,
@@ -95,7 +97,7 @@ class Odometry(Initialisation):
         self._noise_px = self.config.nominal_noise_px  # running estimate of the track noise
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._last_pose = np.eye(4)
-        self._smoother: KeyframeSmoother | None = None
+        self._smoother: WindowBundleAdjuster | KeyframeSmoother | None = None
         self._scale_hint: float | None = None  # metres per second of the lost map
         self._reinit_note = ""
 
@@ -515,7 +517,7 @@ class Odometry(Initialisation):
         if not self.config.use_smoother:
             self._smoother = None
             return ""
-        sm = self._smoother = KeyframeSmoother(self.focal, self.config.smoother)
+        sm = self._smoother = make_smoother(self.focal, self.config.smoother)
         for n, k in enumerate(keys):
             pose = self._keyframes[k].pose
             if n == 0:
