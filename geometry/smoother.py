@@ -45,9 +45,9 @@ class SmootherConfig:
     # "batch": BatchFixedLagSmoother (Levenberg-Marquardt: robust to weak landmarks); "isam2":
     # IncrementalFixedLagSmoother (measured similar accuracy to batch, ~30 % faster)
     backend: str = "window"
-    # weak prior on each new landmark, sigma = this x its distance to the first camera seeing it:
-    # keeps a landmark that drifts behind a camera (its projection factors then give no
-    # information) from making the marginalisation indeterminate
+    # fixed-lag backends: weak prior on each new landmark, sigma = this x its distance to the
+    # first camera seeing it: keeps a landmark that drifts behind a camera (its projection
+    # factors then give no information) from making the marginalisation indeterminate
     landmark_prior_scale: float = 1.0
     # True: a landmark is marginalised with the oldest keyframe that observes it, so marginal
     # factors connect poses only (cheap). False: it lives while observed, which fills the

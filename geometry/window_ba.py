@@ -1,18 +1,19 @@
 """Sliding-window bundle adjustment over keyframes: the odometry's default smoother.
 
-After every keyframe, Levenberg-Marquardt solves a full bundle adjustment over the newest
-``lag_keyframes`` keyframes and every landmark two of them observe, from the current estimate
-until it converges. The oldest two keyframes of the window are held (gauge and scale: their
-poses were solved while they were free), so the map keeps the scale of the first baseline
-with no marginal factors: what leaves the window is simply fixed, as in the local bundle
-adjustment of keyframe SLAM systems.
+After every keyframe, Levenberg-Marquardt solves a full bundle adjustment of the newest
+``lag_keyframes`` keyframes and every landmark they observe, from the current estimate until
+it converges (3-5 iterations in practice). The oldest two keyframes of the window are held
+(gauge and scale: their poses were solved while they were free), and so are the
+``held_keyframes`` before the window, whose observations of the window's landmarks still
+count (a long track keeps its long baseline). What leaves is fixed, not marginalised, as in
+the local bundle adjustment of keyframe SLAM systems. A landmark whose track ended keeps
+its observations while a kept keyframe sees it.
 
-Measured against the fixed-lag smoother of :mod:`geometry.smoother` on ground-truth tracks
-with 0.3 px of noise (``benchmarks/scale_drift.py --tracker truth``): a fixed-lag smoother
-linearises each keyframe and landmark once, as it leaves, and the scale of a fast pan (tracks
-that live a few keyframes) then drifts along the weakly observed direction the marginal
-factors locked in; re-solving the window from scratch each time does not. A landmark whose
-track ended keeps its observations until no keyframe of the window sees it.
+Why not a fixed-lag smoother (:mod:`geometry.smoother`): that linearises each landmark once,
+when it is marginalised, and runs a few iterations per keyframe; on ground-truth tracks with
+0.3 px of noise (``benchmarks/scale_drift.py --tracker truth``) it let a fast pan's scale
+fall 3x, where a bundle adjustment of the same keyframes reaches the truth (README, "The
+smoother").
 
 Same interface as :class:`geometry.smoother.KeyframeSmoother`; use
 :func:`geometry.smoother.make_smoother` to get the one ``SmootherConfig.backend`` names.
@@ -31,8 +32,9 @@ FIXED_KEYFRAMES = 2  # oldest keyframes of the window held: gauge (6 DOF) and sc
 MIN_KEYFRAME_LANDMARKS = 6  # a free keyframe observing fewer is held (it would be singular)
 HOLD_SIGMA = 1e-6  # prior on a held keyframe (rad, map units)
 # prior on each landmark, sigma = this x its distance to the first camera seeing it: no
-# information worth the name, it only keeps a landmark behind a camera determinate (one as
-# strong as the fixed-lag smoother's, 1x, pulls landmarks back to their triangulation)
+# information worth the name, it only keeps a landmark behind a camera determinate (the
+# fixed-lag smoother's 1x pulls landmarks back to their triangulation: fast tuning seed 6 on
+# noisy exact tracks 0.38 -> 0.98 % of the path)
 LANDMARK_PRIOR_SCALE = 100.0
 
 
