@@ -33,7 +33,11 @@ class SmootherConfig:
     # observations of the window's landmarks still constrain them (long tracks: long baselines)
     held_keyframes: int = 12
     pixel_sigma: float = 1.0  # observation noise, px
-    robust: str = "huber"  # "huber" | "cauchy" | "none"
+    # "cauchy" | "huber" | "none". Cauchy (commit after 4b50e30): the learned tracker's
+    # wrong matches pass the geometric checks, and Cauchy gives them less weight than Huber;
+    # tuning seeds (ATE % of path, fast 1/2/3/6/7/8 + handheld 1/2 + illumination 1/2):
+    # learned better on 9 of 10 (the other equal), KLT on 6 of 10
+    robust: str = "cauchy"
     robust_k: float = 1.5  # kernel width in sigmas
     prior_sigma: float = 1e-4  # first-keyframe prior (rad and map units)
     scale_sigma: float = 1e-3  # first-baseline range factor, map units
