@@ -125,8 +125,8 @@ class WindowBundleAdjuster:
     ) -> bool:
         """Add landmark ``lid`` at world ``point`` with its ``(keyframe, normalised xy)``.
 
-        Needs two observations by keyframes in the window; returns False (nothing added)
-        otherwise or when the landmark exists already.
+        Needs two observations by kept keyframes (the window and the held ones before it);
+        returns False (nothing added) otherwise or when the landmark exists already.
         """
         if lid in self._points:
             return False
@@ -192,8 +192,8 @@ class WindowBundleAdjuster:
         params.setMaxIterations(cfg.iterations)
         params.setRelativeErrorTol(1e-4)
         result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-        # landmarks no keyframe of the window sees any more leave (the new keyframe's
-        # observations are in by now)
+        # landmarks no kept keyframe sees any more leave (the new keyframe's observations
+        # are in by now)
         for lid in [i for i in self._points if i not in count]:
             del self._points[lid], self._prior_sigma[lid]
         for k in self._order[held:]:
