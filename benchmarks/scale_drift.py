@@ -1,7 +1,7 @@
 """Where a monocular run loses its scale: landmark depth against the rendered depth maps.
 
     python benchmarks/scale_drift.py SEQ [--tracker transformer|klt|truth] [--noise PX [--drift]]
-                                         [--every 10] [--json OUT]
+                                         [--correct all|wrong|small] [--every 10] [--json OUT]
 
 ``SEQ`` is a rendered sequence (``python -m vo_front.synthetic``: it has depth maps). For
 every frame, each landmark the front-end has for a live track gets a depth ratio: its
@@ -15,7 +15,11 @@ frames, the scale, its change since the previous row, and the new-vs-old ratio.
 ``--tracker truth`` runs the odometry on the rendered ground-truth tracks
 (:class:`vo_front.synthetic.truth_tracker.TruthTracker`), exact or with ``--noise`` px of
 Gaussian noise per axis (``--drift``: added to every frame-to-frame step, a random walk): the
-odometry's own share of the drift. The last line gives the ATE of the run.
+odometry's own share of the drift. ``--correct`` keeps a real tracker's tracks (which live,
+end, are born) and replaces its positions by the truth: all of them, only its wrong
+matches (> 2 px off) or only its small errors
+(:class:`vo_front.synthetic.truth_tracker.CorrectedTracker`). The last line gives the ATE
+of the run.
 """
 
 from __future__ import annotations
@@ -54,12 +58,21 @@ def depth_ratios(result, depth: np.ndarray) -> dict[int, float]:
     return out
 
 
-def make_frontend(seq_path: Path, camera, tracker: str, noise_px: float = 0.0, drift=False):
-    """The front-end for ``tracker`` (``"truth"``: on the sequence's ground-truth tracks)."""
+def make_frontend(
+    seq_path: Path, camera, tracker: str, noise_px: float = 0.0, drift=False, correct=None
+):
+    """The front-end for ``tracker`` (``"truth"``: on the sequence's ground-truth tracks;
+    ``correct``: the tracker's positions corrected by the truth, see `CorrectedTracker`)."""
     from vo_front.frontend import Frontend, FrontendConfig
 
     if tracker != "truth":
-        return Frontend(camera, FrontendConfig(tracker=tracker))
+        if correct is None:
+            return Frontend(camera, FrontendConfig(tracker=tracker))
+        from tracker import create_tracker
+        from vo_front.synthetic.truth_tracker import CorrectedTracker
+
+        corrected = CorrectedTracker(create_tracker(tracker), seq_path, correct)
+        return Frontend(camera, FrontendConfig(tracker=tracker), tracker=corrected)
     from vo_front.synthetic.truth_tracker import TruthTracker
 
     truth = TruthTracker(seq_path, noise_px=noise_px, drift=drift)
@@ -72,6 +85,7 @@ def run(
     frames: int | None = None,
     noise_px: float = 0.0,
     drift: bool = False,
+    correct: str | None = None,
 ) -> tuple[list[dict], dict]:
     """Per frame: index, state, median depth ratio, and new / old landmark ratios; and the
     run's trajectory metrics (ATE after Sim(3) alignment, as ``vo-front`` reports them)."""
@@ -81,7 +95,7 @@ def run(
 
     seq = open_sequence(seq_path)
     truth = SequenceGroundTruth(seq_path)
-    frontend = make_frontend(seq_path, seq.camera, tracker, noise_px, drift)
+    frontend = make_frontend(seq_path, seq.camera, tracker, noise_px, drift, correct)
     seen: set[int] = set()
     rows = []
     stamps, gt_poses = [], []
@@ -141,6 +155,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tracker", choices=("transformer", "klt", "truth"), default="transformer")
     p.add_argument("--noise", type=float, default=0.0, help="truth: track noise, px per axis")
     p.add_argument("--drift", action="store_true", help="truth: noise on every step (random walk)")
+    p.add_argument(
+        "--correct",
+        choices=("all", "wrong", "small"),
+        default=None,
+        help="transformer / klt: replace its positions by the truth: all, only its wrong "
+        "matches (> 2 px off), or only its small errors (within 2 px); it still decides "
+        "which tracks live",
+    )
     p.add_argument("--frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--every", type=int, default=10, help="frames per table row")
     p.add_argument("--json", type=Path, default=None, help="write the per-frame rows here")
@@ -148,8 +170,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from vo_front.errors import VoFrontError
 
+    if args.correct and args.tracker == "truth":
+        p.error("--correct needs --tracker transformer or klt")
     try:
-        rows, metrics = run(args.sequence, args.tracker, args.frames, args.noise, args.drift)
+        rows, metrics = run(
+            args.sequence, args.tracker, args.frames, args.noise, args.drift, args.correct
+        )
     except (VoFrontError, ValueError) as exc:
         print(f"scale_drift.py: error: {exc}", file=sys.stderr)
         return 2
@@ -164,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             "tracker": args.tracker,
             "noise_px": args.noise if args.tracker == "truth" else None,
             "drift": args.drift if args.tracker == "truth" else None,
+            "correct": args.correct,
             "metrics": metrics,
             "frames": rows,
         }

@@ -76,3 +76,42 @@ def test_frames_past_the_sequence_are_a_clear_error(rendered):
             tracker.prepare(img)
     with pytest.raises(ValueError, match="noise_px"):
         TruthTracker(rendered, noise_px=-1.0)
+
+
+@pytest.mark.parametrize("correct", ["all", "wrong", "small"])
+def test_corrected_tracker_replaces_the_positions_it_is_told_to(rendered, correct):
+    """KLT's tracks with an error planted on half of them: "all" gives the truth
+    everywhere, "wrong" only where the error is above wrong_px, "small" only below."""
+    from tracker import create_tracker
+    from tracker.base import TrackOutput
+    from vo_front.synthetic.truth_tracker import CorrectedTracker
+
+    klt = create_tracker("klt")
+    plant = klt.track
+
+    def off_by_5px_on_every_other(prev, points, cur, predicted=None):
+        out = plant(prev, points, cur, predicted=predicted)
+        moved = out.points.copy()
+        moved[::2, 0] += 5.0
+        return TrackOutput(moved, out.status, out.confidence)
+
+    klt.track = off_by_5px_on_every_other
+    tracker = CorrectedTracker(klt, rendered, correct, wrong_px=2.0)
+    a, _, c = (tracker.prepare(img) for img in _frames(rendered, 3))
+    points = tracker.detect(a, 200).points
+    out = tracker.track(a, points, c)
+    truth, visible = SequenceGroundTruth(rendered).gt_tracks(points.astype(np.float64), 0, 2)
+    use = visible & (out.status == TrackStatus.TRACKED)
+    error = np.linalg.norm(out.points - truth, axis=1)[use]
+    planted = (np.arange(len(points)) % 2 == 0)[use]
+    assert use.sum() > 100 and tracker.tracked == use.sum()
+    exact = error < 1e-3
+    if correct == "all":
+        assert exact.all()
+    elif correct == "wrong":  # the planted 5 px errors are gone, KLT's own small ones stay
+        assert exact[planted].all() and not exact[~planted].all()
+        assert error[~planted].max() < 2.0
+    else:  # KLT's own small errors are gone, the planted ones stay
+        assert exact[~planted].all() and (np.abs(error[planted] - 5.0) < 2.0).all()
+    with pytest.raises(ValueError, match="correct must be one of"):
+        CorrectedTracker(klt, rendered, "some")

@@ -10,6 +10,11 @@ to track noise of a known kind and size::
 
 Frames must be passed to ``prepare`` in sequence order, starting at frame 0 (the front-end
 does this). New points are Shi-Tomasi corners, as for KLT.
+
+`CorrectedTracker` goes the other way: a real tracker decides which tracks live, end and
+are born, and the ground truth replaces some of its positions (all, only its wrong
+matches, or only its small errors), which says which part of its error costs the odometry
+what (``benchmarks/scale_drift.py --correct``).
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ from tracker.errors import TrackerInputError
 from tracker.klt import KLTFeatures, KLTTracker
 from vo_front.synthetic.tracks import SequenceGroundTruth
 
-__all__ = ["TruthTracker"]
+__all__ = ["CorrectedTracker", "TruthTracker"]
+
+CORRECTIONS = ("all", "wrong", "small")
 
 
 @dataclass
@@ -89,3 +96,67 @@ class TruthTracker(KLTTracker):
             del self._true[old]
         confidence = (status == TrackStatus.TRACKED).astype(np.float32)
         return TrackOutput(out, status, confidence)
+
+
+class CorrectedTracker:
+    """``tracker`` with its TRACKED positions replaced by the true ones where ``correct`` says.
+
+    ``correct``: ``"all"`` (every visible tracked point), ``"wrong"`` (only points more than
+    ``wrong_px`` px off: its wrong matches are corrected, its small errors stay) or
+    ``"small"`` (only points within ``wrong_px``: its wrong matches stay). The true position
+    is that of the point the track holds in the first image (which may itself be off), so a
+    track that went wrong goes on from where it is. Statuses, confidences and detections
+    are the tracker's own. Frames must reach ``prepare`` in sequence order from frame 0.
+    """
+
+    def __init__(self, tracker, sequence: str | Path, correct: str = "all", wrong_px=2.0):
+        if correct not in CORRECTIONS:
+            raise ValueError(f"correct must be one of {CORRECTIONS}, got {correct!r}")
+        if not wrong_px > 0:
+            raise ValueError(f"wrong_px must be > 0, got {wrong_px}")
+        self.tracker = tracker
+        self.name = tracker.name
+        self.truth = SequenceGroundTruth(sequence)
+        self.correct = correct
+        self.wrong_px = float(wrong_px)
+        self._next = 0
+        self.replaced = 0  # positions replaced so far
+        self.tracked = 0  # visible tracked positions seen so far
+
+    def prepare(self, image: np.ndarray):
+        if self._next >= len(self.truth):
+            raise TrackerInputError(
+                f"CorrectedTracker: frame {self._next} is past the {len(self.truth)} frames "
+                f"of {self.truth.path}"
+            )
+        features = self.tracker.prepare(image)
+        features.truth_index = self._next
+        self._next += 1
+        return features
+
+    def detect(self, features, max_points, mask=None, min_distance=8.0):
+        return self.tracker.detect(features, max_points, mask, min_distance)
+
+    def track(self, prev, points, cur, predicted=None) -> TrackOutput:
+        out = self.tracker.track(prev, points, cur, predicted=predicted)
+        if not len(out):
+            return out
+        start = check_points(points).astype(np.float64)
+        ok = inside_image(start, prev.shape)
+        true = np.full((len(start), 2), np.nan)
+        visible = np.zeros(len(start), bool)
+        if ok.any():
+            gap = cur.truth_index - prev.truth_index
+            true[ok], visible[ok] = self.truth.gt_tracks(start[ok], prev.truth_index, gap)
+        use = visible & (out.status == TrackStatus.TRACKED)
+        self.tracked += int(use.sum())
+        with np.errstate(invalid="ignore"):
+            error = np.linalg.norm(out.points - true, axis=1)
+        if self.correct == "wrong":
+            use &= error > self.wrong_px
+        elif self.correct == "small":
+            use &= error <= self.wrong_px
+        points_out = out.points.copy()
+        points_out[use] = true[use]
+        self.replaced += int(use.sum())
+        return TrackOutput(points_out.astype(np.float32), out.status, out.confidence)
