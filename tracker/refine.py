@@ -26,7 +26,10 @@ import numpy as np
 class RefineConfig:
     """Settings of the photometric refinement; the defaults work."""
 
-    window: int = 15  # LK window side (px)
+    # LK window side (px). 11 rather than 15: across an anchor gap the patch deforms, and a
+    # smaller window follows it better (rendered tuning sequences, errors within 2 px, gap
+    # 19 frames: rms 0.71 -> 0.61 px fast, 0.50 -> 0.43 handheld; 1 frame: 0.26 -> 0.28)
+    window: int = 11
     levels: int = 1  # pyramid levels above the full resolution (prior is already close)
     iterations: int = 20
     max_shift: float = 3.0  # px: a larger move from the prediction is rejected
