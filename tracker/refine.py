@@ -27,8 +27,8 @@ class RefineConfig:
     """Settings of the photometric refinement; the defaults work."""
 
     # LK window side (px). 11 rather than 15: across an anchor gap the patch deforms, and a
-    # smaller window follows it better (rendered tuning sequences, errors within 2 px, gap
-    # 19 frames: rms 0.71 -> 0.61 px fast, 0.50 -> 0.43 handheld; 1 frame: 0.26 -> 0.28)
+    # smaller window follows it better: tracking benchmark median error on easy 0.42 ->
+    # 0.32 px; chosen for the front-end on the rendered tuning sequences (README, VO)
     window: int = 11
     levels: int = 1  # pyramid levels above the full resolution (prior is already close)
     iterations: int = 20
