@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from tracker.refine import RefineConfig, brightness_map, refine_positions
+from tracker.refine import RefineConfig, brightness_map, refine_affine, refine_positions
 
 
 def _textured_pair(shift=(3.3, -2.7), size=(160, 200)):
@@ -63,3 +63,48 @@ def test_exposure_change_is_compensated():
     assert err_on < err_off or acc_on > acc_off  # the plain LK is hurt by the gain change
     # the same exposure at exact correspondences: no mapping
     assert brightness_map(image1, points, image2, truth, 15) is None
+
+
+def _rotated_scaled_pair(angle_deg=10.0, scale=1.12, shift=(4.3, -2.1), size=(240, 320)):
+    rng = np.random.default_rng(3)
+    base = cv2.GaussianBlur(rng.uniform(0, 255, size).astype(np.float32), (0, 0), 2.0)
+    base = cv2.normalize(base, None, 0, 255, cv2.NORM_MINMAX)
+    c, s = np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))
+    a = scale * np.array([[c, -s], [s, c]])
+    centre = np.array([size[1] / 2, size[0] / 2])
+    t = np.array(shift) + centre - a @ centre
+    m = np.hstack([a, t[:, None]]).astype(np.float32)
+    image2 = cv2.warpAffine(base, m, size[::-1], flags=cv2.INTER_CUBIC)
+    return base.astype(np.uint8), image2.astype(np.uint8), m
+
+
+def test_affine_step_follows_a_rotated_and_scaled_patch():
+    image1, image2, m = _rotated_scaled_pair()
+    rng = np.random.default_rng(4)
+    points = rng.uniform(60, 180, (200, 2)).astype(np.float32)
+    truth = points @ m[:, :2].T + m[:, 2]
+    predicted = truth + rng.uniform(-1.2, 1.2, truth.shape).astype(np.float32)
+
+    def median_error(config):
+        refined, accepted = refine_positions(image1, points, image2, predicted, config)
+        assert accepted.mean() > 0.9
+        return np.median(np.linalg.norm(refined - truth, axis=1))
+
+    translation_only = median_error(RefineConfig(affine_window=None))
+    with_affine = median_error(RefineConfig())
+    assert translation_only > 0.2  # the rotation / scale biases a translation-only window
+    assert with_affine < 0.05 and with_affine < translation_only / 5
+    refined, ok = refine_affine(image1, points, image2, predicted, 15)
+    assert ok.mean() > 0.9
+    assert np.median(np.linalg.norm(refined[ok] - truth[ok], axis=1)) < 0.05
+
+
+def test_affine_step_keeps_the_prediction_where_there_is_no_texture():
+    flat = np.full((100, 100), 128, np.uint8)
+    points = np.float32([[50, 50], [30, 60]])
+    predicted = points + 1.5
+    refined, ok = refine_affine(flat, points, flat, predicted, 21)
+    assert not ok.any()
+    np.testing.assert_array_equal(refined, predicted)
+    out, ok = refine_affine(flat, np.zeros((0, 2)), flat, np.zeros((0, 2)), 21)
+    assert out.shape == (0, 2) and ok.shape == (0,)

@@ -12,6 +12,12 @@ current frame) exposure may change by 2x. So image 2 is first mapped to image 1'
 brightness by one gain and bias, fitted robustly to the mean intensities of the windows
 around the correspondences themselves (not to whole-image statistics, which change with
 the content).
+
+A translation-only window is biased when the patch rotates, scales or shears, and it does
+across an anchor gap of many frames. So the translation result is refined once more by an
+affine Lucas-Kanade step on a larger window (`refine_affine`: Shi & Tomasi's affine model,
+solved inverse-compositionally as in Baker & Matthews, with the patch's brightness offset
+projected out).
 """
 
 from __future__ import annotations
@@ -35,6 +41,10 @@ class RefineConfig:
     max_shift: float = 3.0  # px: a larger move from the prediction is rejected
     max_error: float = 30.0  # mean absolute patch difference (grey levels) above this -> keep
     compensate_brightness: bool = True  # map image 2 to image 1's gain / bias before LK
+    # then an affine LK on a larger window from the translation result (None = off): the
+    # patch's shear / scale across an anchor gap is modelled instead of absorbed as error
+    affine_window: int | None = 21
+    affine_iterations: int = 10
 
 
 def brightness_map(
@@ -116,4 +126,87 @@ def refine_positions(
         & (error.ravel() <= config.max_error)
     )
     refined[accepted] = out[accepted]
+    if config.affine_window:
+        idx = np.flatnonzero(accepted)
+        pos, ok = refine_affine(
+            image1, p1[idx, 0], image2, refined[idx], config.affine_window, config.affine_iterations
+        )
+        prior = np.asarray(predicted, np.float32).reshape(-1, 2)[idx]
+        ok &= np.linalg.norm(pos - prior, axis=1) <= config.max_shift
+        refined[idx[ok]] = pos[ok]
     return refined, accepted
+
+
+def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``image`` (H, W[, C]) float32 bilinearly sampled at ``xy`` (N, M, 2), N < 32767 ->
+    (N, M[, C]); border pixels repeat outside the image."""
+    return cv2.remap(image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def refine_affine(
+    image1: np.ndarray,
+    points1: np.ndarray,
+    image2: np.ndarray,
+    predicted: np.ndarray,
+    window: int,
+    iterations: int = 10,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Affine Lucas-Kanade (inverse compositional, bias projected out) from ``predicted``.
+
+    Each point's ``window`` x ``window`` patch in ``image1`` (Gaussian-weighted) is matched
+    in ``image2`` by an affine warp that starts as the pure translation to ``predicted``;
+    the patch's own brightness offset is projected out. Returns the refined centres
+    (float32) and a mask of the points that converged to a well-conditioned, moderate warp
+    (the others keep their prediction).
+    """
+    p1 = np.asarray(points1, np.float32).reshape(-1, 2)
+    p2 = np.array(predicted, np.float32, copy=True).reshape(-1, 2)
+    n = len(p1)
+    if n == 0:
+        return p2, np.zeros(0, bool)
+    img1 = image1.astype(np.float32)
+    r = (int(window) - 1) / 2.0
+    g = np.linspace(-r, r, int(window), dtype=np.float32)
+    ox, oy = (v.ravel()[None] for v in np.meshgrid(g, g))  # (1, M) template coordinates
+    sigma = max(r, 1.0) * 0.75  # Gaussian weights: the centre counts most
+    weight = np.exp(-(ox**2 + oy**2) / (2 * sigma**2)).astype(np.float32)
+    weight /= weight.sum()
+
+    # template, x and y gradient of image 1 in one sampling pass
+    grad = [cv2.Sobel(img1, cv2.CV_32F, dx, 1 - dx, ksize=3) / 8.0 for dx in (1, 0)]
+    at1 = np.stack([p1[:, :1] + ox, p1[:, 1:] + oy], -1)
+    template, gx, gy = np.moveaxis(_sample(cv2.merge([img1, *grad]), at1), -1, 0)
+    sd = np.stack([gx * ox, gx * oy, gy * ox, gy * oy, gx, gy], 1)  # (N, 6, M)
+    sd -= (sd * weight).sum(-1, keepdims=True)  # project out the patch's brightness offset
+    sd_w = sd * weight
+    hessian = sd_w @ sd.transpose(0, 2, 1)
+    ok = np.linalg.eigvalsh(hessian[:, 4:, 4:])[:, 0] > 1e-2  # textured (translation block)
+    hessian[~ok] = np.eye(6)
+    h_inv = np.linalg.inv(hessian)
+
+    img2 = image2.astype(np.float32)
+    a = np.tile(np.eye(2, dtype=np.float32), (n, 1, 1))  # image2 point = a @ offset + t
+    t = p2.copy()
+    step = np.full(n, np.inf, np.float32)
+    act = np.arange(n)  # points still moving
+    for _ in range(iterations):
+        aa, tt = a[act], t[act]
+        at2 = np.empty((len(act), ox.shape[1], 2), np.float32)
+        at2[..., 0] = aa[:, 0, :1] * ox + aa[:, 0, 1:] * oy + tt[:, :1]
+        at2[..., 1] = aa[:, 1, :1] * ox + aa[:, 1, 1:] * oy + tt[:, 1:]
+        err = _sample(img2, at2) - template[act]
+        dp = (h_inv[act] @ (sd_w[act] @ err[..., None]))[..., 0]
+        # compose with the inverse of the increment: a <- a B^-1, t <- t - a B^-1 b
+        b00, b01, b10, b11 = 1 + dp[:, 0], dp[:, 1], dp[:, 2], 1 + dp[:, 3]
+        b_inv = np.stack([[b11, -b01], [-b10, b00]]).transpose(2, 0, 1)
+        aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
+        a[act], t[act] = aa, tt - (aa @ dp[:, 4:, None])[..., 0]
+        step[act] = np.linalg.norm(dp[:, 4:], axis=1)
+        act = act[step[act] >= 0.01]
+        if len(act) == 0:
+            break
+    singular = np.linalg.svd(a, compute_uv=False)
+    ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
+    ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
+    p2[ok] = t[ok]
+    return p2, ok
