@@ -10,7 +10,8 @@ F = 500.0  # focal used to express pixel noise in normalised units
 
 
 def rot_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.rad2deg(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+    # the rotation vector's norm: arccos of the trace loses ~1e-6 deg near zero
+    return float(np.rad2deg(np.linalg.norm(cv2.Rodrigues(Ra.T @ Rb)[0])))
 
 
 def two_views(seed=0, n=300, noise_px=0.5, outliers=0, t=(0.4, 0.1, 0.2), w=(0.02, 0.05, -0.03)):
