@@ -230,6 +230,77 @@ def recover_pose(
     return RelativePose(True, R, t, inliers)
 
 
+def median_sampson(R: np.ndarray, t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> float:
+    """Median absolute Sampson error of ``(R, t)`` over the finite matches (least median of
+    squares: it scores how precisely the model fits, and a few wrong matches do not count)."""
+    a, b = _pair(n1, n2)
+    ok = _finite_mask(a, b)
+    if not ok.any():
+        return float("inf")
+    return float(np.median(np.abs(sampson_error(essential_from_pose(R, t), a[ok], b[ok]))))
+
+
+def _sphere(count: int) -> np.ndarray:
+    """``count`` unit vectors spread evenly over a half sphere (Fibonacci lattice, z >= 0):
+    the essential matrix does not tell t from -t."""
+    i = np.arange(count) + 0.5
+    z = i / count
+    phi = np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z**2)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def best_relative_pose(
+    rel: RelativePose,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    inlier_threshold: float,
+    starts: list[tuple[np.ndarray, np.ndarray]] = (),
+    rotation: np.ndarray | None = None,
+    directions: int = 200,
+    keep: int = 3,
+    margin: float = 0.5,
+) -> tuple[RelativePose, str]:
+    """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts.
+
+    At a small baseline the rotation and the translation direction trade off: RANSAC's
+    model and its refinement can settle in a local minimum with the translation tens of
+    degrees off (seen at 1-2 deg of parallax on rendered fast motion: median Sampson error
+    6x the true pose's). Other starts: ``starts`` (e.g. the previous frame's pose against
+    the same reference) and, with ``rotation`` (e.g. the rotation-only fit), that rotation
+    with the ``keep`` best of ``directions`` translation directions. Each start is
+    refined by :func:`recover_pose` on its own inliers; the one with the lowest
+    :func:`median_sampson` replaces ``rel`` only where that is below ``margin`` x ``rel``'s
+    (one that fits about as well stays: a sound start is not perturbed). Not an inlier
+    count: the wrong model bends to take in a few of the tracker's wrong matches and so
+    counts more inliers at a 2 px threshold.
+    Returns the pose and which start it came from ("ransac", "start k" or "sphere").
+    """
+    a, b = _pair(n1, n2)
+    cands: list[tuple[str, np.ndarray, np.ndarray]] = [
+        (f"start {k}", R, t) for k, (R, t) in enumerate(starts)
+    ]
+    if rotation is not None and directions > 0:
+        dirs = _sphere(directions)
+        costs = [median_sampson(rotation, d, a, b) for d in dirs]
+        cands += [("sphere", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
+    best, best_from = rel, "ransac"
+    ransac_cost = median_sampson(rel.R, rel.t, a, b) if rel.success else np.inf
+    best_cost = margin * ransac_cost
+    for name, R, t in cands:
+        E = essential_from_pose(R, t)
+        finite = _finite_mask(a, b)
+        mask = np.zeros(len(a), bool)
+        mask[finite] = np.abs(sampson_error(E, a[finite], b[finite])) < inlier_threshold
+        alt = recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)
+        if not alt.success:
+            continue
+        cost = median_sampson(alt.R, alt.t, a, b)
+        if cost < best_cost:
+            best, best_from, best_cost = alt, name, cost
+    return best, best_from
+
+
 def essential_from_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``E = [t]x R`` for camera2_T_camera1 ``(R, t)``."""
     t = np.asarray(t, np.float64).ravel()

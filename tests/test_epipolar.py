@@ -166,3 +166,39 @@ def test_sampson_jacobian_matches_numeric():
     numeric = np.stack([(error_at(d) - error_at(-d)) / (2 * eps) for d in np.eye(5) * eps], 1)
     assert np.abs(numeric).max() > 0.1  # the derivatives are not all ~0
     np.testing.assert_allclose(J, numeric, rtol=1e-5, atol=1e-8 * np.abs(numeric).max())
+
+
+def _unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+def test_best_relative_pose_leaves_a_local_minimum_for_the_better_fit():
+    # a small baseline (~1 deg of parallax) with 0.1 px noise: the truth fits to ~0.1 px
+    _, R, t, n1, n2, _ = two_views(seed=3, noise_px=0.1, t=(0.08, 0.01, 0.02))
+    t_true = _unit(t)
+    # a wrong model of the kind RANSAC returns there: translation 60 deg off, rotation 3 deg
+    R_bad = cv2.Rodrigues(np.array([0.0, 0.05, 0.0]))[0] @ R
+    t_bad = _unit(cv2.Rodrigues(np.array([0.0, 0.0, np.pi / 3]))[0] @ t_true)
+    wrong = epipolar.RelativePose(True, R_bad, t_bad, np.ones(len(n1), bool))
+    thr = 2.0 / F
+    assert epipolar.median_sampson(R_bad, t_bad, n1, n2) > 5 * epipolar.median_sampson(
+        R, t_true, n1, n2
+    )
+    rotation = epipolar.fit_rotation(n1, n2).R
+    for kw in ({"rotation": rotation}, {"starts": [(R, _unit(t_true + 0.1))]}):
+        best, source = epipolar.best_relative_pose(wrong, n1, n2, thr, **kw)
+        assert source != "ransac"
+        assert rot_deg(best.R, R) < 0.2
+        assert np.degrees(np.arccos(min(1.0, abs(best.t @ t_true)))) < 5.0
+
+
+def test_best_relative_pose_keeps_a_good_ransac_pose():
+    _, R, t, n1, n2, _ = two_views(seed=4, noise_px=0.3)
+    ess = epipolar.estimate_essential(n1, n2, threshold_px=1.0, focal_px=F)
+    rel = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=2.0 / F)
+    bad_start = (cv2.Rodrigues(np.array([0.0, 0.2, 0.0]))[0], _unit([0.0, 1.0, 0.0]))
+    best, source = epipolar.best_relative_pose(
+        rel, n1, n2, 2.0 / F, starts=[bad_start], rotation=epipolar.fit_rotation(n1, n2).R
+    )
+    assert source == "ransac" and best is rel  # nothing fits decisively better

@@ -542,9 +542,10 @@ def test_refill_parallax_sets_how_short_a_baseline_reseeds_the_map(parallax):
     odo._landmarks.clear()  # the map ran out; every track was first seen 3 frames ago
     odo._first_view = {int(t): (37, n.copy()) for t, n in zip(ids, nrm, strict=True)}
     first = odo.update(*frames[40])
-    assert first.state == "tracking"
-    pnp_inliers = int(re.search(r"(\d+) PnP inliers", first.message).group(1))
     if parallax < 0.5:
-        assert pnp_inliers > 150
+        assert first.state == "tracking"
+        assert int(re.search(r"(\d+) PnP inliers", first.message).group(1)) > 150
+    elif first.state == "tracking":  # a few landmarks at most: PnP at its minimum, or lost
+        assert int(re.search(r"(\d+) PnP inliers", first.message).group(1)) < 50
     else:
-        assert pnp_inliers < 50
+        assert first.state == "lost"

@@ -14,6 +14,8 @@ from geometry import epipolar
 from geometry.smoother import bundle_adjust
 from vo_front.odometry_base import OdometryResult, _angle_deg, _inv, _match
 
+_START_NAMES = {"start 0": "the previous frame's pose", "sphere": "the rotation-only fit"}
+
 
 class Initialisation:
     """Waiting for parallax, the first map, and posing the frames of the waiting window."""
@@ -78,6 +80,9 @@ class Initialisation:
             inlier_threshold=cfg.ransac_threshold_px / self.focal * 2,
             adaptive=True,
         )
+        rel_from = "ransac"
+        if rel.success and cfg.init_multistart:
+            rel, rel_from = self._init_best_pose(rel, ref_index, rot.R, ids[ib], n1, n2)
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
             return self._result(pose, inliers, False, "initializing", rel.message, timings)
@@ -167,8 +172,29 @@ class Initialisation:
             f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg,"
             f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
         )
+        if rel_from != "ransac":
+            msg += f"; two-view pose refined from {_START_NAMES.get(rel_from, rel_from)}"
         self._reinit_note = ""
         return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+
+    def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2):
+        """RANSAC's two-view pose, or a better-scoring one refined from the previous frame's
+        pose against the same reference (turned by the rotation between the two frames) or
+        from the rotation-only fit (:func:`geometry.epipolar.best_relative_pose`)."""
+        starts = []
+        last = self._init_last
+        if last is not None and last[0] == ref_index:
+            _, R, t, last_ids, last_nrm = last
+            ia, ib = _match(last_ids, ids)
+            if len(ia) >= self.config.min_tracks:
+                step = epipolar.fit_rotation(last_nrm[ia], n2[ib]).R  # previous -> this frame
+                starts.append((step @ R, step @ t))
+        threshold = self.config.ransac_threshold_px / self.focal * 2
+        rel, rel_from = epipolar.best_relative_pose(
+            rel, n1, n2, threshold, starts=starts, rotation=rotation
+        )
+        self._init_last = (ref_index, rel.R, rel.t, ids, n2)
+        return rel, rel_from
 
     def _init_reference(self, ids, inliers):
         """Oldest frame of the initialisation window sharing enough tracks with this frame.
