@@ -138,8 +138,8 @@ def refine_positions(
 
 
 def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """``image`` (H, W[, C]) float32 bilinearly sampled at ``xy`` (N, M, 2), N < 32767 ->
-    (N, M[, C]); border pixels repeat outside the image."""
+    """``image`` (H, W) float32 bilinearly sampled at ``xy`` (N, M, 2), N < 32767 -> (N, M);
+    border pixels repeat outside the image."""
     return cv2.remap(image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -172,10 +172,10 @@ def refine_affine(
     weight = np.exp(-(ox**2 + oy**2) / (2 * sigma**2)).astype(np.float32)
     weight /= weight.sum()
 
-    # template, x and y gradient of image 1 in one sampling pass
+    # template, x and y gradient of image 1 at the patch's pixels
     grad = [cv2.Sobel(img1, cv2.CV_32F, dx, 1 - dx, ksize=3) / 8.0 for dx in (1, 0)]
     at1 = np.stack([p1[:, :1] + ox, p1[:, 1:] + oy], -1)
-    template, gx, gy = np.moveaxis(_sample(cv2.merge([img1, *grad]), at1), -1, 0)
+    template, gx, gy = (_sample(image, at1) for image in (img1, *grad))
     sd = np.stack([gx * ox, gx * oy, gy * ox, gy * oy, gx, gy], 1)  # (N, 6, M)
     sd -= (sd * weight).sum(-1, keepdims=True)  # project out the patch's brightness offset
     sd_w = sd * weight
@@ -188,21 +188,26 @@ def refine_affine(
     a = np.tile(np.eye(2, dtype=np.float32), (n, 1, 1))  # image2 point = a @ offset + t
     t = p2.copy()
     step = np.full(n, np.inf, np.float32)
-    act = np.arange(n)  # points still moving
+    act = np.arange(n)  # points still moving, and their rows of the per-point arrays:
+    moving_sd_w, moving_h_inv, moving_template = sd_w, h_inv, template
     for _ in range(iterations):
         aa, tt = a[act], t[act]
         at2 = np.empty((len(act), ox.shape[1], 2), np.float32)
         at2[..., 0] = aa[:, 0, :1] * ox + aa[:, 0, 1:] * oy + tt[:, :1]
         at2[..., 1] = aa[:, 1, :1] * ox + aa[:, 1, 1:] * oy + tt[:, 1:]
-        err = _sample(img2, at2) - template[act]
-        dp = (h_inv[act] @ (sd_w[act] @ err[..., None]))[..., 0]
+        err = _sample(img2, at2) - moving_template
+        dp = (moving_h_inv @ (moving_sd_w @ err[..., None]))[..., 0]
         # compose with the inverse of the increment: a <- a B^-1, t <- t - a B^-1 b
         b00, b01, b10, b11 = 1 + dp[:, 0], dp[:, 1], dp[:, 2], 1 + dp[:, 3]
         b_inv = np.stack([[b11, -b01], [-b10, b00]]).transpose(2, 0, 1)
         aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
         a[act], t[act] = aa, tt - (aa @ dp[:, 4:, None])[..., 0]
         step[act] = np.linalg.norm(dp[:, 4:], axis=1)
-        act = act[step[act] >= 0.01]
+        moving = step[act] >= 0.01
+        if not moving.all():  # copy the per-point arrays only when the set shrinks
+            act = act[moving]
+            moving_sd_w, moving_h_inv = moving_sd_w[moving], moving_h_inv[moving]
+            moving_template = moving_template[moving]
         if len(act) == 0:
             break
     singular = np.linalg.svd(a, compute_uv=False)
