@@ -255,7 +255,7 @@ def best_relative_pose(
     n1: np.ndarray,
     n2: np.ndarray,
     inlier_threshold: float,
-    starts: list[tuple[np.ndarray, np.ndarray]] = (),
+    starts: list[tuple[str, np.ndarray, np.ndarray]] = (),
     rotation: np.ndarray | None = None,
     directions: int = 200,
     keep: int = 3,
@@ -266,30 +266,29 @@ def best_relative_pose(
     At a small baseline the rotation and the translation direction trade off: RANSAC's
     model and its refinement can settle in a local minimum with the translation tens of
     degrees off (seen at 1-2 deg of parallax on rendered fast motion: median Sampson error
-    6x the true pose's). Other starts: ``starts`` (e.g. the previous frame's pose against
-    the same reference) and, with ``rotation`` (e.g. the rotation-only fit), that rotation
-    with the ``keep`` best of ``directions`` translation directions. Each start is
-    refined by :func:`recover_pose` on its own inliers; the one with the lowest
-    :func:`median_sampson` replaces ``rel`` only where that is below ``margin`` x ``rel``'s
-    (one that fits about as well stays: a sound start is not perturbed). Not an inlier
-    count: the wrong model bends to take in a few of the tracker's wrong matches and so
-    counts more inliers at a 2 px threshold.
-    Returns the pose and which start it came from ("ransac", "start k" or "sphere").
+    6x the true pose's). Other starts: ``starts``, ``(name, R, t)`` (e.g. the previous
+    frame's pose against the same reference) and, with ``rotation`` (the rotation-only
+    fit), that rotation with the ``keep`` best of ``directions`` translation directions.
+    Each start is refined by :func:`recover_pose` on its own inliers; the one with the
+    lowest :func:`median_sampson` replaces ``rel`` only where that is below ``margin`` x
+    ``rel``'s (one that fits about as well stays: a sound start is not perturbed). Not an
+    inlier count: the wrong model bends to take in a few of the tracker's wrong matches and
+    so counts more inliers at a 2 px threshold.
+    Returns the pose and the start it came from: "ransac", a start's name, or "the
+    rotation-only fit".
     """
     a, b = _pair(n1, n2)
-    cands: list[tuple[str, np.ndarray, np.ndarray]] = [
-        (f"start {k}", R, t) for k, (R, t) in enumerate(starts)
-    ]
+    cands = list(starts)
     if rotation is not None and directions > 0:
         dirs = _sphere(directions)
         costs = [median_sampson(rotation, d, a, b) for d in dirs]
-        cands += [("sphere", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
+        cands += [("the rotation-only fit", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
     best, best_from = rel, "ransac"
     ransac_cost = median_sampson(rel.R, rel.t, a, b) if rel.success else np.inf
     best_cost = margin * ransac_cost
+    finite = _finite_mask(a, b)
     for name, R, t in cands:
         E = essential_from_pose(R, t)
-        finite = _finite_mask(a, b)
         mask = np.zeros(len(a), bool)
         mask[finite] = np.abs(sampson_error(E, a[finite], b[finite])) < inlier_threshold
         alt = recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)

@@ -186,7 +186,7 @@ def test_best_relative_pose_leaves_a_local_minimum_for_the_better_fit():
         R, t_true, n1, n2
     )
     rotation = epipolar.fit_rotation(n1, n2).R
-    for kw in ({"rotation": rotation}, {"starts": [(R, _unit(t_true + 0.1))]}):
+    for kw in ({"rotation": rotation}, {"starts": [("near the truth", R, _unit(t_true + 0.1))]}):
         best, source = epipolar.best_relative_pose(wrong, n1, n2, thr, **kw)
         assert source != "ransac"
         assert rot_deg(best.R, R) < 0.2
@@ -197,7 +197,7 @@ def test_best_relative_pose_keeps_a_good_ransac_pose():
     _, R, t, n1, n2, _ = two_views(seed=4, noise_px=0.3)
     ess = epipolar.estimate_essential(n1, n2, threshold_px=1.0, focal_px=F)
     rel = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=2.0 / F)
-    bad_start = (cv2.Rodrigues(np.array([0.0, 0.2, 0.0]))[0], _unit([0.0, 1.0, 0.0]))
+    bad_start = ("bad", cv2.Rodrigues(np.array([0.0, 0.2, 0.0]))[0], _unit([0.0, 1.0, 0.0]))
     best, source = epipolar.best_relative_pose(
         rel, n1, n2, 2.0 / F, starts=[bad_start], rotation=epipolar.fit_rotation(n1, n2).R
     )

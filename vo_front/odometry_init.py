@@ -14,8 +14,6 @@ from geometry import epipolar
 from geometry.smoother import bundle_adjust
 from vo_front.odometry_base import OdometryResult, _angle_deg, _inv, _match
 
-_START_NAMES = {"start 0": "the previous frame's pose", "sphere": "the rotation-only fit"}
-
 
 class Initialisation:
     """Waiting for parallax, the first map, and posing the frames of the waiting window."""
@@ -72,17 +70,11 @@ class Initialisation:
         ess = epipolar.estimate_essential(n1, n2, cfg.ransac_threshold_px, self.focal)
         if not ess.success:
             return self._result(pose, inliers, False, "initializing", ess.message, timings)
-        rel = epipolar.recover_pose(
-            ess.E,
-            n1,
-            n2,
-            ess.inliers,
-            inlier_threshold=cfg.ransac_threshold_px / self.focal * 2,
-            adaptive=True,
-        )
+        thr = cfg.ransac_threshold_px / self.focal * 2  # pose refinement's inlier threshold
+        rel = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=thr, adaptive=True)
         rel_from = "ransac"
         if rel.success and cfg.init_multistart:
-            rel, rel_from = self._init_best_pose(rel, ref_index, rot.R, ids[ib], n1, n2)
+            rel, rel_from = self._init_best_pose(rel, ref_index, rot.R, ids[ib], n1, n2, thr)
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
             return self._result(pose, inliers, False, "initializing", rel.message, timings)
@@ -173,11 +165,11 @@ class Initialisation:
             f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
         )
         if rel_from != "ransac":
-            msg += f"; two-view pose refined from {_START_NAMES.get(rel_from, rel_from)}"
+            msg += f"; two-view pose refined from {rel_from}"
         self._reinit_note = ""
         return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
 
-    def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2):
+    def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2, threshold):
         """RANSAC's two-view pose, or a better-scoring one refined from the previous frame's
         pose against the same reference (turned by the rotation between the two frames) or
         from the rotation-only fit (:func:`geometry.epipolar.best_relative_pose`)."""
@@ -188,8 +180,7 @@ class Initialisation:
             ia, ib = _match(last_ids, ids)
             if len(ia) >= self.config.min_tracks:
                 step = epipolar.fit_rotation(last_nrm[ia], n2[ib]).R  # previous -> this frame
-                starts.append((step @ R, step @ t))
-        threshold = self.config.ransac_threshold_px / self.focal * 2
+                starts.append(("the previous frame's pose", step @ R, step @ t))
         rel, rel_from = epipolar.best_relative_pose(
             rel, n1, n2, threshold, starts=starts, rotation=rotation
         )
