@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from geometry.camera import PinholeCamera
+from tracker.base import TrackStatus
 from tracker.klt import KLTTracker
 from vo_front.errors import VoFrontError
 from vo_front.frontend import Frontend, FrontendConfig
@@ -383,3 +384,38 @@ def test_motion_prior_is_the_last_step_and_new_tracks_take_the_median_step():
     for k, img in enumerate(frames):
         fe_off.process(img, 0.1 * k)
     assert fe_off.tracker.priors == [None] * 3
+
+
+class _BlindTracker(KLTTracker):
+    """A learned-tracker stand-in that calls every point occluded."""
+
+    name = "blind"
+
+    def track(self, prev, points, cur, predicted=None):
+        out = super().track(prev, points, cur, predicted)
+        out.status[:] = TrackStatus.OCCLUDED
+        return out
+
+
+@pytest.mark.parametrize("band", [12.0, None])
+def test_border_fallback_moves_edge_tracks_by_klt(band):
+    world = _world(6)
+    cfg = FrontendConfig(border_band=band, redetect=RedetectConfig(target_tracks=200, border=2))
+    fe = Frontend(CAM, cfg, tracker=_BlindTracker(), odometry=RecordingOdometry())
+    frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(3)]
+    first, second = (fe.process(img, 0.1 * k) for k, img in enumerate(frames[:2]))
+    p0 = dict(zip(first.tracks.ids.tolist(), first.tracks.pixels, strict=True))
+    edge = np.array([min(x, y, CAM.width - 1 - x, CAM.height - 1 - y) for x, y in p0.values()])
+    ended = dict(zip(second.ended.ids.tolist(), second.ended.reason, strict=True))
+    if band is None:  # the tracker's verdict stands: every track ends
+        assert second.tracks.is_new.all() and set(ended.values()) == {"occluded"}
+        return
+    # interior tracks end as the tracker says; edge tracks follow the 2 px pan to the left
+    interior = [i for i, e in zip(p0, edge, strict=True) if e >= band + 2]
+    assert interior and all(ended.get(i) == "occluded" for i in interior)
+    assert np.count_nonzero(edge < band - 2) >= 10
+    kept = dict(zip(second.tracks.ids.tolist(), second.tracks.pixels, strict=True))
+    near = [i for i, e in zip(p0, edge, strict=True) if e < band - 2 and i in kept]
+    assert len(near) >= 0.7 * np.count_nonzero(edge < band - 2)
+    steps = np.array([kept[i] - p0[i] for i in near])
+    np.testing.assert_allclose(np.median(steps, axis=0), [-2, 0], atol=0.1)

@@ -5,6 +5,7 @@ One call of `Frontend.process` per frame::
     image -> tracker.prepare          (backbone / pyramid, once; kept as next "previous")
           -> tracker.track            (live tracks from the anchor or the previous frame;
                                        opt-in: searched near constant-velocity guesses)
+          -> border fallback          (learned tracker: tracks near the image edge by KLT)
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
           -> end flow outliers        (opt-in: a step unlike its neighbours', a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
@@ -111,6 +112,12 @@ class FrontendConfig:
     # helped KLT on 7 of 11 rendered tuning sequences but hurt it on the benchmark's, and
     # hurt the learned tracker on 9 of 11 (README, Visual odometry)
     motion_prior: bool = False
+    # border fallback (learned trackers only): a track whose previous, constant-velocity or
+    # tracked position lies within border_band px of the image edge is moved by KLT from
+    # the previous frame instead (forward-backward checked). The learned tracker is weak
+    # there: on rendered handheld tuning seed 1, 50 % of its tracks 0-4 px from the edge and
+    # 22 % at 4-8 px were > 2 px off (1.4 % in the interior). None = off
+    border_band: float | None = 12.0
 
 
 @dataclass
@@ -217,6 +224,11 @@ class Frontend:
         self._anchor_age = 0
         self._anchor_tracks = 0  # live tracks when the anchor was taken
         self._prev = None  # previous frame's features
+        self._border_klt = None
+        if self.config.border_band is not None and getattr(tracker, "name", "") != "klt":
+            from tracker.klt import KLTTracker
+
+            self._border_klt = KLTTracker()
         self._index = 0
         self._last_timestamp: float | None = None
 
@@ -381,7 +393,40 @@ class Frontend:
             out = self.tracker.track(self._anchor, table.anchor, feats, **kwargs)
         else:
             out = self.tracker.track(self._prev, table.points, feats, **kwargs)
-        return out.points, out.status, out.confidence
+        if self._border_klt is None or getattr(feats, "image", None) is None:
+            return out.points, out.status, out.confidence
+        return self._border_fallback(feats, out.points, out.status, out.confidence)
+
+    def _border_fallback(
+        self, feats, points: np.ndarray, status: np.ndarray, confidence: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tracker's output with the tracks near the image edge (FrontendConfig.border_band)
+        moved by KLT from the previous frame instead, on the features' ``image`` (what the
+        tracker saw: the learned tracker's may be denoised)."""
+        table = self.table
+        h, w = self.camera.height, self.camera.width
+        band = float(self.config.border_band)
+
+        def near_edge(p: np.ndarray) -> np.ndarray:
+            with np.errstate(invalid="ignore"):
+                edge = np.minimum(
+                    np.minimum(p[:, 0], p[:, 1]), np.minimum(w - 1 - p[:, 0], h - 1 - p[:, 1])
+                )
+                return np.isfinite(edge) & (edge < band)
+
+        points = np.asarray(points, np.float32).reshape(-1, 2)
+        at_edge = near_edge(table.points) | near_edge(table.points + table.velocity)
+        at_edge |= (status == int(TrackStatus.TRACKED)) & near_edge(points)
+        if not at_edge.any():
+            return points, status, confidence
+        klt = self._border_klt.track(self._prev, table.points[at_edge], feats)
+        points, status, confidence = points.copy(), status.copy(), confidence.copy()
+        points[at_edge], status[at_edge], confidence[at_edge] = (
+            klt.points,
+            klt.status,
+            klt.confidence,
+        )
+        return points, status, confidence
 
     def _predicted(self) -> np.ndarray:
         """Constant-velocity positions of the live tracks in the next frame; a new track
