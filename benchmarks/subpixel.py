@@ -36,6 +36,17 @@ def _ints(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"{text!r}: use integers, e.g. 1,3,6") from None
 
 
+def rendered_sequence(text: str) -> Path:
+    """argparse type: a folder rendered by ``vo_front.synthetic`` (it has depth maps)."""
+    path = Path(text)
+    if not (path / "depth.txt").exists():
+        raise argparse.ArgumentTypeError(
+            f"{path}: not a rendered sequence (no depth.txt); render one with "
+            "python -m vo_front.synthetic --out DIR"
+        )
+    return path
+
+
 def measure(seq_path: Path, anchors: list[int], gaps: list[int]) -> dict:
     """{gap: {polish: errors (px) of every scored point}} and the polish times (s)."""
     from tracker.base import TrackStatus
@@ -110,16 +121,11 @@ def table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("sequence", type=Path, help="rendered sequence folder (with depth maps)")
+    p.add_argument("sequence", type=rendered_sequence, help="rendered sequence (with depth maps)")
     p.add_argument("--anchors", type=_ints, default=list(range(0, 280, 40)), help="anchor frames")
     p.add_argument("--gaps", type=_ints, default=[1, 3, 6, 10, 15, 19], help="frames after it")
     p.add_argument("--json", type=Path, default=None, help="write the rows here")
     args = p.parse_args(argv)
-    if not (args.sequence / "depth.txt").exists():
-        p.error(
-            f"{args.sequence}: not a rendered sequence (no depth.txt); render one with "
-            "python -m vo_front.synthetic --out DIR"
-        )
     result = measure(args.sequence, args.anchors, args.gaps)
     rows = summarise(result["errors"])
     print(table(rows))

@@ -30,6 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from subpixel import rendered_sequence  # noqa: E402  (benchmarks/, beside this script)
+
 EDGE_BINS = ((0, 4), (4, 8), (8, 12), (12, 16), (16, 32), (32, None))
 NEAR_EDGE_PX = 16
 
@@ -175,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("sequence", type=Path, help="rendered sequence folder (with depth maps)")
+    p.add_argument("sequence", type=rendered_sequence, help="rendered sequence (with depth maps)")
     p.add_argument("--trackers", default="transformer,klt", help="comma-separated")
     p.add_argument("--frames", type=int, default=150, help="frames to run (from the first)")
     p.add_argument("--every", type=int, default=3, help="score the live tracks every N frames")
@@ -187,11 +189,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--json", type=Path, default=None, help="write the summaries here")
     args = p.parse_args(argv)
-    if not (args.sequence / "depth.txt").exists():
-        p.error(
-            f"{args.sequence}: not a rendered sequence (no depth.txt); render one with "
-            "python -m vo_front.synthetic --out DIR"
-        )
     if args.frames < 2 or args.every < 1:
         p.error("--frames must be >= 2 and --every >= 1")
     doc = {"sequence": str(args.sequence), "frames": args.frames, "border_band": args.border_band}
