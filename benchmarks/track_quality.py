@@ -161,19 +161,8 @@ def table(name: str, summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _band(text: str) -> float | None:
-    if text.lower() in ("off", "none"):
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: a width in px, or 'off'") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
+    from vo_front.cli import border_band_arg
     from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -183,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=3, help="score the live tracks every N frames")
     p.add_argument(
         "--border-band",
-        type=_band,
+        type=border_band_arg,
         default=FrontendConfig.border_band,
         help="FrontendConfig.border_band in px, or 'off' (default: the front-end's)",
     )

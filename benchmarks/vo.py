@@ -2,7 +2,7 @@
 
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--seed 0[,4,5 ...]] [--motion-prior]
+                            [--seed 0[,4,5 ...]] [--motion-prior] [--border-band PX|off]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -69,6 +69,7 @@ def run_one(
     tracking: str = "auto",
     flow_outlier_px: float | None = None,
     motion_prior: bool = False,
+    border_band: float | str | None = "default",
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -79,6 +80,7 @@ def run_one(
         + (["--motion-prior"] if motion_prior else [])
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
+        + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
     )
     m = cli.run(args)
     lost = int(m.get("states", {}).get("lost", 0))
@@ -203,6 +205,9 @@ def _git_commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from vo_front.cli import border_band_arg
+    from vo_front.frontend import FrontendConfig
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
     p.add_argument("--trackers", default="transformer,klt", help="comma-separated tracker names")
@@ -228,6 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="PX",
         help="front-end flow-outlier check (vo-front --flow-outlier-px; default off)",
+    )
+    p.add_argument(
+        "--border-band",
+        type=border_band_arg,
+        default=FrontendConfig.border_band,
+        metavar="PX|off",
+        help="front-end border fallback of the learned tracker (vo-front --border-band; "
+        f"default {FrontendConfig.border_band:g})",
     )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
@@ -269,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.tracking,
                     args.flow_outlier_px,
                     args.motion_prior,
+                    args.border_band,
                 )
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
@@ -299,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_seeds": args.seed,
             "flow_outlier_px": args.flow_outlier_px,
             "motion_prior": args.motion_prior,
+            "border_band": args.border_band,
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,

@@ -210,3 +210,21 @@ def test_motion_prior_option_reaches_the_frontend(sequence, tmp_path):
         out = tmp_path / str(expected)
         assert cli.main(args + ["--out", str(out)] + flags) == 0
         assert json.loads((out / "metrics.json").read_text())["motion_prior"] is expected
+
+
+def test_border_band_option_reaches_the_frontend(sequence, tmp_path, capsys):
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
+    for flags, expected in (
+        ([], 12.0),
+        (["--border-band", "off"], None),
+        (["--border-band", "6"], 6.0),
+    ):
+        out = tmp_path / str(expected)
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
+        assert json.loads((out / "metrics.json").read_text())["border_band"] == expected
+    out = tmp_path / "klt"  # KLT has no fallback: recorded as off
+    assert cli.main(args + ["--tracker", "klt", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["border_band"] is None
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args([str(sequence), "--border-band", "-2"])
+    assert "'off'" in capsys.readouterr().err

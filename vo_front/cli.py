@@ -2,7 +2,7 @@
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
              [--motion-prior]
-             [--flow-outlier-px PX]
+             [--flow-outlier-px PX] [--border-band PX|off]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -76,7 +76,22 @@ def _positive(text: str) -> float:
     return value
 
 
+def border_band_arg(text: str) -> float | None:
+    """``--border-band``: a width in px (>= 0), or ``off`` (None)."""
+    if text.strip().lower() in ("off", "none"):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a width in px (>= 0) or 'off'")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from vo_front.frontend import FrontendConfig
+
     p = argparse.ArgumentParser(
         prog="vo-front",
         description="Run the monocular VO front-end on a sequence (or the built-in synthetic one).",
@@ -114,6 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PX",
         help="end tracks whose last step differs from the median of their 8 nearest tracks'"
         " by more than PX (default: off; see FrontendConfig.flow_outlier_px)",
+    )
+    p.add_argument(
+        "--border-band",
+        type=border_band_arg,
+        default=FrontendConfig.border_band,
+        metavar="PX|off",
+        help="learned tracker: tracks within PX of the image edge are moved by KLT (default "
+        f"{FrontendConfig.border_band:g}; off = never; see FrontendConfig.border_band)",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
@@ -237,6 +260,7 @@ def run(args: argparse.Namespace) -> dict:
         anchored=anchored,
         motion_prior=args.motion_prior,
         flow_outlier_px=args.flow_outlier_px,
+        border_band=args.border_band,
     )
     frontend = Frontend(seq.camera, config)
 
@@ -249,6 +273,7 @@ def run(args: argparse.Namespace) -> dict:
             "tracking": "anchored" if frontend.anchored else "chained",
             "motion_prior": args.motion_prior,
             "flow_outlier_px": args.flow_outlier_px,
+            "border_band": args.border_band if frontend.border_fallback else None,
             "sequence_frames": len(seq),
         },
     )

@@ -233,6 +233,11 @@ class Frontend:
         self._last_timestamp: float | None = None
 
     @property
+    def border_fallback(self) -> bool:
+        """Whether tracks near the image edge are moved by KLT (FrontendConfig.border_band)."""
+        return self._border_klt is not None
+
+    @property
     def frame_index(self) -> int:
         """Index the next processed frame will get."""
         return self._index
