@@ -390,6 +390,7 @@ class _BlindTracker(KLTTracker):
     """A learned-tracker stand-in that calls every point occluded."""
 
     name = "blind"
+    border_fallback = True
 
     def track(self, prev, points, cur, predicted=None):
         out = super().track(prev, points, cur, predicted)

@@ -78,6 +78,9 @@ class Tracker(abc.ABC):
     """Tracks points from one frame into the next; detects new keypoints."""
 
     name: str = "tracker"
+    # weak near the image edge: the front-end moves its tracks there by KLT instead
+    # (vo_front FrontendConfig.border_band)
+    border_fallback: bool = False
 
     @abc.abstractmethod
     def prepare(self, image: np.ndarray) -> FrameFeatures:

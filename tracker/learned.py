@@ -108,6 +108,7 @@ class LearnedTracker(Tracker):
     """The transformer keypoint tracker behind the common `Tracker` interface."""
 
     name = "transformer"
+    border_fallback = True  # MODEL_CARD.md, "Where it is weakest"
 
     def __init__(self, config: LearnedConfig | None = None, **overrides) -> None:
         config = with_overrides(config or LearnedConfig(), overrides)

@@ -112,11 +112,12 @@ class FrontendConfig:
     # helped KLT on 7 of 11 rendered tuning sequences but hurt it on the benchmark's, and
     # hurt the learned tracker on 9 of 11 (README, Visual odometry)
     motion_prior: bool = False
-    # border fallback (learned trackers only): a track whose previous, constant-velocity or
-    # tracked position lies within border_band px of the image edge is moved by KLT from
-    # the previous frame instead (forward-backward checked). The learned tracker is weak
-    # there: on rendered handheld tuning seed 1, 50 % of its tracks 0-4 px from the edge and
-    # 22 % at 4-8 px were > 2 px off (1.4 % in the interior). None = off
+    # border fallback, for trackers with border_fallback = True (the learned one): a track
+    # whose previous, constant-velocity or tracked position lies within border_band px of
+    # the image edge is moved by KLT from the previous frame instead (forward-backward
+    # checked). The learned tracker is weak there: on rendered handheld tuning seed 1, 57 %
+    # of its tracks 0-4 px from the edge and 22 % at 4-8 px were > 2 px off (1.4 % in the
+    # interior; benchmarks/track_quality.py). None = off
     border_band: float | None = 12.0
 
 
@@ -225,7 +226,7 @@ class Frontend:
         self._anchor_tracks = 0  # live tracks when the anchor was taken
         self._prev = None  # previous frame's features
         self._border_klt = None
-        if self.config.border_band is not None and getattr(tracker, "name", "") != "klt":
+        if self.config.border_band is not None and getattr(tracker, "border_fallback", False):
             from tracker.klt import KLTTracker
 
             self._border_klt = KLTTracker()
