@@ -36,11 +36,6 @@ EDGE_BINS = ((0, 4), (4, 8), (8, 12), (12, 16), (16, 32), (32, None))
 NEAR_EDGE_PX = 16
 
 
-def _edge_distance(points: np.ndarray, width: int, height: int) -> np.ndarray:
-    x, y = points[:, 0], points[:, 1]
-    return np.minimum(np.minimum(x, y), np.minimum(width - 1 - x, height - 1 - y))
-
-
 def _truth_by_birth(truth, births: dict, ids: np.ndarray, frame: int):
     """True positions (N, 2) in ``frame`` and visibility of the tracks ``ids``, each carried
     from its first position (one ground-truth call per birth frame)."""
@@ -60,12 +55,14 @@ def _truth_by_birth(truth, births: dict, ids: np.ndarray, frame: int):
 
 def measure(seq_path: Path, tracker: str, frames: int, every: int, border_band) -> dict:
     """Per end reason: (age, visible, edge distance, error) rows; live: (error, edge distance)."""
+    from tracker.base import edge_distance
     from vo_front.frontend import Frontend, FrontendConfig
     from vo_front.sequences import open_sequence
     from vo_front.synthetic.tracks import SequenceGroundTruth
 
     seq, truth = open_sequence(seq_path), SequenceGroundTruth(seq_path)
     cam = seq.camera
+    shape = (cam.height, cam.width)
     frontend = Frontend(cam, FrontendConfig(tracker=tracker, border_band=border_band))
     births: dict[int, tuple[int, np.ndarray]] = {}
     ends: dict[str, list] = defaultdict(list)
@@ -78,7 +75,7 @@ def measure(seq_path: Path, tracker: str, frames: int, every: int, border_band) 
         if known.any():
             true, vis = _truth_by_birth(truth, births, ended.ids[known], i)
             err = np.linalg.norm(ended.pixels[known] - true, axis=1)
-            edge = _edge_distance(true, cam.width, cam.height)
+            edge = edge_distance(true, shape)
             for row in zip(ended.reason[known], ended.age[known], vis, edge, err, strict=True):
                 ends[str(row[0])].append(row[1:])
         tracks = result.tracks
@@ -88,7 +85,7 @@ def measure(seq_path: Path, tracker: str, frames: int, every: int, border_band) 
             old = ~tracks.is_new
             true, vis = _truth_by_birth(truth, births, tracks.ids[old], i)
             err = np.linalg.norm(tracks.pixels[old] - true, axis=1)[vis]
-            live.append(np.stack([err, _edge_distance(true[vis], cam.width, cam.height)], 1))
+            live.append(np.stack([err, edge_distance(true[vis], shape)], 1))
     live_rows = np.concatenate(live) if live else np.zeros((0, 2))
     return {"ends": {k: np.array(v, float) for k, v in ends.items()}, "live": live_rows}
 

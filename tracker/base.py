@@ -198,6 +198,14 @@ def inside_image(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return finite & ok
 
 
+def edge_distance(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Distance (px) of each point (N, 2) to the nearest image edge (pixel centres 0 .. W-1);
+    negative outside the image, NaN for a non-finite point."""
+    h, w = shape
+    x, y = points[:, 0], points[:, 1]
+    return np.minimum(np.minimum(x, y), np.minimum(w - 1 - x, h - 1 - y))
+
+
 def select_spread(
     points: np.ndarray,
     scores: np.ndarray,

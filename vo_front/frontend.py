@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 
 from geometry.camera import Camera
-from tracker.base import Tracker, TrackStatus
+from tracker.base import Tracker, TrackStatus, edge_distance
 from vo_front.errors import VoFrontError
 from vo_front.redetect import RedetectConfig, redetect
 from vo_front.tracks import EndedTracks, EndReason, TrackTable
@@ -410,15 +410,12 @@ class Frontend:
         moved by KLT from the previous frame instead, on the features' ``image`` (what the
         tracker saw: the learned tracker's may be denoised)."""
         table = self.table
-        h, w = self.camera.height, self.camera.width
+        shape = (self.camera.height, self.camera.width)
         band = float(self.config.border_band)
 
         def near_edge(p: np.ndarray) -> np.ndarray:
             with np.errstate(invalid="ignore"):
-                edge = np.minimum(
-                    np.minimum(p[:, 0], p[:, 1]), np.minimum(w - 1 - p[:, 0], h - 1 - p[:, 1])
-                )
-                return np.isfinite(edge) & (edge < band)
+                return edge_distance(p, shape) < band  # False for NaN
 
         points = np.asarray(points, np.float32).reshape(-1, 2)
         at_edge = near_edge(table.points) | near_edge(table.points + table.velocity)
