@@ -322,6 +322,48 @@ def test_short_tracks_before_initialisation_still_get_poses():
     )
 
 
+def test_backward_map_extension_takes_the_ray_angle_it_is_given():
+    """The initialisation window's frames before the map get landmarks from the posed frames:
+    at the keyframes' least ray angle first, then at the refill's (fast motion past a far
+    scene, rendered fast seed 28: its first 7 frames kept the waiting pose without it)."""
+    rng = np.random.default_rng(0)
+    X = rng.uniform([-4, -3, 18], [4, 3, 22], (60, 3))  # ~20 units away
+    poses = {0: np.eye(4), 1: _pose(np.array([0.17, 0.0, 0.0]), 0.0)}  # ~0.5 deg rays
+    ids = np.arange(60, dtype=np.int64)
+    known = {}
+    for f, T in poses.items():
+        cTw = np.linalg.inv(T)
+        Pc = X @ cTw[:3, :3].T + cTw[:3, 3]
+        known[f] = (ids, Pc[:, :2] / Pc[:, 2:3])
+    for angle, expected in ((0.75, 0), (0.3, 60)):
+        odo = Odometry(CAM)
+        odo._extend_map(ids, known, poses, angle)
+        assert len(odo._landmarks) == expected, angle
+    np.testing.assert_allclose(np.stack([odo._landmarks[i] for i in ids]), X, rtol=1e-6)
+
+
+def test_initialisation_window_tracks_without_a_landmark_keep_their_first_view():
+    """After a first map too small for PnP to go on with (fewer tracked landmarks than
+    ``refill_min_landmarks``), the window's tracks without a landmark have their oldest window
+    frame as first view, so the map refill can triangulate them on the next frames (rendered
+    fast seed 27: without it the map starved after initialising and tracking was lost)."""
+    poses = _motion("move_stop", 40, step=0.03)
+    frames = make_tracks(poses, seed=3, noise_px=0.3, end_prob=0.08, surround=True)
+    odo = Odometry(CAM)
+    n = next(i for i, f in enumerate(frames) if odo.update(*f).message.startswith("initialised"))
+    ids = frames[n][1]
+    unmapped = [int(t) for t in ids if int(t) not in odo._landmarks]
+    seen_before = [t for t in unmapped if any(t in frames[j][1] for j in range(n))]
+    assert len(ids) - len(unmapped) < odo.config.refill_min_landmarks
+    assert n > 3 and len(seen_before) > 10
+    for t in seen_before:
+        frame, uv = odo._first_view[t]
+        first = min(j for j in range(n) if t in frames[j][1])
+        assert frame < n and frame >= first  # a posed window frame, the oldest possible
+        k = int(np.flatnonzero(frames[frame][1] == t)[0])
+        np.testing.assert_allclose(uv, frames[frame][3][k])
+
+
 def test_every_frame_of_a_long_initialisation_window_gets_a_pose():
     """Regression: trimming the waiting window to ``init_max_frames`` sliced with a negative
     start once it held more than half of them, so frames 1-8 of a 38-frame wait (rendered

@@ -158,6 +158,9 @@ class Initialisation:
             self._recent = [v for v in self._pending if self._frames[v[0]].keyframe is None]
             self._relocalize_recent(index)
         self._recent = []
+        mapped = sum(int(t) in self._landmarks for t in ids[inliers])
+        if mapped < cfg.refill_min_landmarks:  # the map refill is due: give it first views
+            self._remember_window_views(poses)
         self._pending = []
         self._initialized = True
         msg = (
@@ -168,6 +171,20 @@ class Initialisation:
             msg += f"; two-view pose refined from {rel_from}"
         self._reinit_note = ""
         return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+
+    def _remember_window_views(self, poses: dict[int, np.ndarray]) -> None:
+        """The oldest posed view of each initialisation-window track without a landmark is its
+        first view: the map refill triangulates it from there on the next frames (in a fast
+        pan the first map's tracks leave before keyframes make new landmarks; rendered fast
+        seed 27 lost tracking 13 frames after initialising without it)."""
+        kf0 = self._keyframes[self._init_kf]
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        for i in sorted(f for f in poses if f in views):
+            for tid, uv in zip(*views[i], strict=True):
+                tid = int(tid)
+                if tid not in self._landmarks and tid not in self._first_view:
+                    self._first_view[tid] = (i, uv.copy())
 
     def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2, threshold):
         """RANSAC's two-view pose, or a better-scoring one refined from the previous frame's
@@ -249,6 +266,7 @@ class Initialisation:
         more, triangulated from the frames already posed (short tracks die before the map
         exists, so the map is extended backwards in time).
         """
+        cfg = self.config
         kf0 = self._keyframes[self._init_kf]
         views = {kf0.frame: (kf0.ids, kf0.normalized)}
         views.update({i: (a, b) for i, a, b in self._pending})
@@ -260,8 +278,12 @@ class Initialisation:
                 continue
             vid, vnrm = views[j]
             ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
-            if not ok:
-                self._extend_map(vid, known, poses)
+            # too few landmarks: triangulate more, at the keyframes' least ray angle, then
+            # at the refill's (a fast pan of a far scene: short tracks, small angles)
+            for parallax in (cfg.triangulation_parallax_deg, cfg.refill_parallax_deg):
+                if ok:
+                    break
+                self._extend_map(vid, known, poses, parallax)
                 ok, T, _ = self._pnp(vid, vnrm, self._frames[j].pose)
             if ok:
                 poses[j] = T
@@ -293,8 +315,11 @@ class Initialisation:
         )
         return poses
 
-    def _extend_map(self, ids: np.ndarray, known: dict, poses: dict[int, np.ndarray]) -> None:
-        """Triangulate tracks in ``ids`` without a landmark from the posed frames that saw them."""
+    def _extend_map(
+        self, ids: np.ndarray, known: dict, poses: dict[int, np.ndarray], parallax_deg: float
+    ) -> None:
+        """Triangulate tracks in ``ids`` without a landmark from the posed frames that saw them
+        (ray angle at least ``parallax_deg``)."""
         cfg = self.config
         todo = {int(i) for i in ids if int(i) not in self._landmarks}
         if not todo or len(known) < 2:
@@ -316,7 +341,7 @@ class Initialisation:
                 nrm_n[ia],
                 nrm_f[ib],
                 cfg.triangulation_max_error_px * self._k / self.focal,
-                cfg.triangulation_parallax_deg,
+                parallax_deg,
             )
             for k in np.flatnonzero(tri.valid):
                 tid = int(ids_n[ia[k]])
