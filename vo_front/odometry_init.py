@@ -177,14 +177,20 @@ class Initialisation:
         first view: the map refill triangulates it from there on the next frames (in a fast
         pan the first map's tracks leave before keyframes make new landmarks; rendered fast
         seed 27 lost tracking 13 frames after initialising without it)."""
-        kf0 = self._keyframes[self._init_kf]
-        views = {kf0.frame: (kf0.ids, kf0.normalized)}
-        views.update({i: (a, b) for i, a, b in self._pending})
+        views = self._window_views()
         for i in sorted(f for f in poses if f in views):
             for tid, uv in zip(*views[i], strict=True):
                 tid = int(tid)
                 if tid not in self._landmarks and tid not in self._first_view:
                     self._first_view[tid] = (i, uv.copy())
+
+    def _window_views(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Frame index -> (track ids, normalised xy) of the initialisation window: the first
+        keyframe and the frames waiting since."""
+        kf0 = self._keyframes[self._init_kf]
+        views = {kf0.frame: (kf0.ids, kf0.normalized)}
+        views.update({i: (a, b) for i, a, b in self._pending})
+        return views
 
     def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2, threshold):
         """RANSAC's two-view pose, or a better-scoring one refined from the previous frame's
@@ -267,9 +273,7 @@ class Initialisation:
         exists, so the map is extended backwards in time).
         """
         cfg = self.config
-        kf0 = self._keyframes[self._init_kf]
-        views = {kf0.frame: (kf0.ids, kf0.normalized)}
-        views.update({i: (a, b) for i, a, b in self._pending})
+        views = self._window_views()
         cur = max(poses)
         views[cur] = (ids[inliers], nrm[inliers])
         known = {i: views[i] for i in poses}
@@ -294,9 +298,7 @@ class Initialisation:
         """Bundle adjustment of the window's posed frames and landmarks (fixes the two-view
         ambiguity of a small initial baseline); the reference stays, the first baseline keeps
         its length."""
-        kf0 = self._keyframes[self._init_kf]
-        views = {kf0.frame: (kf0.ids, kf0.normalized)}
-        views.update({i: (a, b) for i, a, b in self._pending})
+        views = self._window_views()
         views[index] = (ids, nrm)
         obs = []
         for f in poses:
