@@ -406,12 +406,14 @@ class Odometry(Initialisation):
             err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
             inliers[js[err > 1.5 * cfg.epipolar_outlier_px * self._k]] = False
 
-    def _remember_first_views(self, ids, nrm, inliers) -> None:
-        """The frame about to be added is the first view of the unmapped tracks without one."""
+    def _remember_first_views(self, ids, nrm, inliers, frame: int | None = None) -> None:
+        """Frame ``frame`` (default: the one about to be added) is the first view of the
+        unmapped tracks without one."""
+        frame = len(self._frames) if frame is None else frame
         for j in np.flatnonzero(inliers):
             tid = int(ids[j])
             if tid not in self._landmarks and tid not in self._first_view:
-                self._first_view[tid] = (len(self._frames), nrm[j].copy())
+                self._first_view[tid] = (frame, nrm[j].copy())
 
     def _refill_map(self) -> int:
         """Landmarks for the previous frame's tracks without one, triangulated between their

@@ -179,10 +179,8 @@ class Initialisation:
         seed 27 lost tracking 13 frames after initialising without it)."""
         views = self._window_views()
         for i in sorted(f for f in poses if f in views):
-            for tid, uv in zip(*views[i], strict=True):
-                tid = int(tid)
-                if tid not in self._landmarks and tid not in self._first_view:
-                    self._first_view[tid] = (i, uv.copy())
+            ids, nrm = views[i]
+            self._remember_first_views(ids, nrm, np.ones(len(ids), bool), frame=i)
 
     def _window_views(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Frame index -> (track ids, normalised xy) of the initialisation window: the first
