@@ -420,3 +420,78 @@ def test_border_fallback_moves_edge_tracks_by_klt(band):
     assert len(near) >= 0.7 * np.count_nonzero(edge < band - 2)
     steps = np.array([kept[i] - p0[i] for i in near])
     np.testing.assert_allclose(np.median(steps, axis=0), [-2, 0], atol=0.1)
+
+
+class _JumpyTracker(KLTTracker):
+    """A learned-tracker stand-in whose points starting at x in [60, 100) jump 5 px right."""
+
+    name = "jumpy"
+    border_fallback = True
+
+    def track(self, prev, points, cur, predicted=None):
+        out = super().track(prev, points, cur, predicted)
+        jump = (points[:, 0] >= 60) & (points[:, 0] < 100)
+        out.points[jump, 0] += 5.0
+        return out
+
+
+class _PanOdometry(RecordingOdometry):
+    """Knows the truth (a 2 px pan to the left per frame, frames 0.1 s apart): rejects the
+    tracks more than 1 px off it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.born: dict[int, tuple[int, np.ndarray]] = {}  # id -> frame, first position
+        self.frame = -1
+
+    def _agrees(self, ids, pixels) -> np.ndarray:
+        ok = []
+        for i, p in zip(ids.tolist(), pixels, strict=True):
+            frame, first = self.born.setdefault(i, (self.frame, p.copy()))
+            ok.append(np.linalg.norm(p - first - [-2.0 * (self.frame - frame), 0.0]) <= 1.0)
+        return np.array(ok, bool)
+
+    def update(self, timestamp, track_ids, pixels, normalized):
+        result = super().update(timestamp, track_ids, pixels, normalized)
+        self.frame = round(10 * timestamp)
+        result.inliers &= self._agrees(track_ids, pixels)
+        return result
+
+    def check_tracks(self, track_ids, normalized):
+        pixels = normalized * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
+        return self._agrees(np.asarray(track_ids), pixels)
+
+
+@pytest.mark.parametrize("rescue", [True, False])
+def test_outlier_rescue_keeps_wrong_matches_at_klt_positions(rescue):
+    """Tracks the odometry rejects go on where KLT's position agrees with the pose, and KLT
+    moves them until the next anchor (FrontendConfig.outlier_rescue); without the rescue
+    they end as outliers."""
+    world = _world(7)
+    cfg = FrontendConfig(outlier_rescue=rescue, redetect=RedetectConfig(target_tracks=200))
+    odo = _PanOdometry()
+    fe = Frontend(CAM, cfg, tracker=_JumpyTracker(), odometry=odo)
+    frames = [world[40:160, 40 + 2 * k : 200 + 2 * k].copy() for k in range(4)]
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    p0 = dict(zip(results[0].tracks.ids.tolist(), results[0].tracks.pixels, strict=True))
+    jumped = [i for i, p in p0.items() if 60 <= p[0] < 100]
+    assert len(jumped) >= 20
+    ended = dict(zip(results[1].ended.ids.tolist(), results[1].ended.reason, strict=True))
+    if not rescue:
+        assert sum(ended.get(i) == "outlier" for i in jumped) >= 0.9 * len(jumped)
+        return
+    assert sum(i in ended for i in jumped) <= 0.1 * len(jumped)
+    for k in (1, 2, 3):  # at KLT's (true) positions, and the odometry keeps them after frame 1
+        pos = dict(zip(results[k].tracks.ids.tolist(), results[k].tracks.pixels, strict=True))
+        live = [i for i in jumped if i in pos]
+        assert len(live) >= 0.8 * len(jumped), k
+        steps = np.array([pos[i] - p0[i] for i in live])
+        np.testing.assert_allclose(np.median(steps, axis=0), [-2.0 * k, 0.0], atol=0.2)
+        assert np.abs(steps[:, 0] + 2.0 * k).max() < 1.0
+    assert "rescue" in results[1].timings_ms
+    for k in (2, 3):  # KLT moved them: the odometry was given the true positions
+        _, ids, pixels, _ = odo.calls[k]
+        handed = dict(zip(ids.tolist(), pixels, strict=True))
+        live = [i for i in jumped if i in handed]
+        assert len(live) >= 0.8 * len(jumped)
+        assert max(abs(handed[i][0] - p0[i][0] + 2.0 * k) for i in live) < 1.0

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from geometry import epipolar
 from geometry.camera import PinholeCamera
 from geometry.metrics import ate_rmse, estimate_alignment, path_length
 from geometry.trajectory import Trajectory
@@ -591,3 +592,32 @@ def test_refill_parallax_sets_how_short_a_baseline_reseeds_the_map(parallax):
         assert int(re.search(r"(\d+) PnP inliers", first.message).group(1)) < 50
     else:
         assert first.state == "lost"
+
+
+def test_check_tracks_accepts_true_positions_and_rejects_moved_ones():
+    """``check_tracks`` (the front-end's outlier rescue asks it) passes the last frame's true
+    positions, mapped or not, and fails them 6 px off (tracks without a landmark: across
+    their epipolar line); without a map it passes nothing."""
+    poses = _motion("orbit", 30)
+    frames = make_tracks(poses, noise_px=0.2, seed=2)
+    odo = Odometry(CAM)
+    assert not odo.check_tracks(frames[0][1], frames[0][3]).any()  # no map yet
+    for f in frames:
+        odo.update(*f)
+    assert odo.state == "tracking"
+    _, ids, px, nrm = frames[-1]
+    mapped = np.array([int(i) in odo._landmarks for i in ids])
+    first = np.array([int(i) in odo._first_view for i in ids]) & ~mapped
+    assert mapped.sum() > 50 and first.sum() > 5
+    ok = odo.check_tracks(ids, nrm)
+    assert ok[mapped].mean() > 0.95 and ok[first].mean() > 0.9
+    moved = nrm + np.array([0.0, 6.0]) / CAM.fx  # mapped: any 6 px shift
+    for j in np.flatnonzero(first):  # unmapped: 6 px across the true epipolar line
+        frame, uv = odo._first_view[int(ids[j])]
+        rel = np.linalg.inv(poses[-1]) @ poses[frame]
+        line = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3]) @ np.append(uv, 1.0)
+        moved[j] = nrm[j] + 6.0 / CAM.fx * line[:2] / np.linalg.norm(line[:2])
+    bad = odo.check_tracks(ids, moved)
+    assert bad[mapped].mean() < 0.05 and bad[first].mean() < 0.2
+    unknown = odo.check_tracks(np.array([10**6]), nrm[:1])
+    assert not unknown.any()  # no landmark and no first view: cannot be tested

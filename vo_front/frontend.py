@@ -11,6 +11,8 @@ One call of `Frontend.process` per frame::
           -> re-detection             (tracker.detect where tracks were lost; anchored:
                                        only on the frame that becomes the next anchor)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
+          -> outlier rescue           (learned tracker: rejected tracks moved by KLT
+                                       instead, kept where that agrees with the pose)
           -> end geometric outliers
           -> FrameResult
 
@@ -72,6 +74,9 @@ def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[st
     return {**TRACKER_DEFAULTS.get(name, {}), **options}
 
 
+# a rescued position must be this far from the rejected one (else it is the same point)
+RESCUE_MIN_SHIFT_PX = 1.0
+
 _STATUS_REASON = {
     int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
     int(TrackStatus.LOW_CONFIDENCE): EndReason.LOW_CONFIDENCE,
@@ -119,6 +124,14 @@ class FrontendConfig:
     # of its tracks 0-4 px from the edge and 22 % at 4-8 px were > 2 px off (1.4 % in the
     # interior; benchmarks/track_quality.py). None = off
     border_band: float | None = 12.0
+    # outlier rescue, with the border fallback: a tracked point the odometry rejects is
+    # tracked again by KLT from the previous frame; where KLT's position differs from the
+    # rejected one and agrees with the frame's pose (Odometry.check_tracks) the track lives
+    # on at it and is moved by KLT until the next anchor. The learned tracker's wrong matches
+    # in the image interior ended tracks that KLT follows: rendered tuning handheld seed 1,
+    # 251 outlier ends vs KLT's 78; mean track length of the learned front-end on the slow
+    # tuning sequences 30.6-41.0 -> 34.0-45.0 frames (README, Visual odometry)
+    outlier_rescue: bool = True
 
 
 @dataclass
@@ -230,6 +243,7 @@ class Frontend:
             from tracker.klt import KLTTracker
 
             self._border_klt = KLTTracker()
+        self._klt_ids = np.zeros(0, np.int64)  # tracks KLT moves until the next anchor (rescued)
         self._index = 0
         self._last_timestamp: float | None = None
 
@@ -343,6 +357,12 @@ class Frontend:
                 f"odometry returned {len(inliers)} inlier flags for {len(self.table)} tracks"
             )
         outlier = ~inliers & ~self.table.is_new
+        if outlier.any() and self._border_klt is not None and self.config.outlier_rescue:
+            t = time.perf_counter()
+            rows, nrm = self._rescue(feats, np.flatnonzero(outlier))
+            normalized[rows] = nrm
+            outlier[rows] = False
+            timings["rescue"] = _ms(t)
         if outlier.any():
             ended.append(self.table.end(outlier, EndReason.OUTLIER))
             normalized = normalized[~outlier]
@@ -355,6 +375,7 @@ class Frontend:
                 self._anchor, self._anchor_age = feats, 0
                 self._anchor_tracks = len(self.table)
                 self.table.set_anchor()
+                self._klt_ids = self._klt_ids[:0]
         pose = np.asarray(odo.pose, np.float64) if odo.pose is not None else None
         if odo.message:
             notes.append(str(odo.message))
@@ -420,6 +441,7 @@ class Frontend:
         points = np.asarray(points, np.float32).reshape(-1, 2)
         at_edge = near_edge(table.points) | near_edge(table.points + table.velocity)
         at_edge |= (status == int(TrackStatus.TRACKED)) & near_edge(points)
+        at_edge |= np.isin(table.ids, self._klt_ids)
         if not at_edge.any():
             return points, status, confidence
         klt = self._border_klt.track(self._prev, table.points[at_edge], feats)
@@ -430,6 +452,32 @@ class Frontend:
             klt.confidence,
         )
         return points, status, confidence
+
+    def _rescue(self, feats, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows among ``rows`` (tracks the odometry rejected) that KLT moves from the previous
+        frame to a new position the odometry accepts (FrontendConfig.outlier_rescue), with
+        their normalised coordinates; the table takes those positions."""
+        check = getattr(self.odometry, "check_tracks", None)
+        none = np.zeros(0, np.int64), np.zeros((0, 2))
+        if check is None or getattr(feats, "image", None) is None:
+            return none
+        table = self.table
+        start = table.points[rows] - table.velocity[rows]
+        klt = self._border_klt.track(self._prev, start, feats)
+        moved = np.linalg.norm(klt.points - table.points[rows], axis=1) > RESCUE_MIN_SHIFT_PX
+        h, w = self.camera.height, self.camera.width
+        inside = (klt.points >= 0).all(axis=1) & (klt.points <= [w - 1, h - 1]).all(axis=1)
+        cand = (klt.status == int(TrackStatus.TRACKED)) & moved & inside
+        if not cand.any():
+            return none
+        nrm = self.camera.undistort_points(klt.points[cand].astype(np.float64))
+        finite = np.isfinite(nrm).all(axis=1)
+        ok = np.zeros(len(nrm), bool)
+        ok[finite] = check(table.ids[rows[cand]][finite], nrm[finite])
+        kept = rows[cand][ok]
+        table.correct(kept, klt.points[cand][ok])
+        self._klt_ids = np.union1d(self._klt_ids, table.ids[kept])
+        return kept, nrm[ok]
 
     def _predicted(self) -> np.ndarray:
         """Constant-velocity positions of the live tracks in the next frame; a new track

@@ -384,18 +384,48 @@ class Odometry(Initialisation):
         msg += f"; keyframe {key}, {len(new)} new landmarks{smsg}"
         return self._result(pose, inliers, True, state, msg, timings)
 
-    def _check_unmapped(self, pose, ids, nrm, inliers) -> None:
-        """Flag tracks without a landmark whose point left the epipolar line of its first view
-        (the baseline since the track began, wider than frame to frame); remember first views
-        of new tracks."""
-        cfg = self.config
+    def check_tracks(self, track_ids: np.ndarray, normalized: np.ndarray) -> np.ndarray:
+        """Whether each track's position (undistorted normalised xy) in the last frame agrees
+        with that frame's pose, by the tests ``update`` applies: landmark reprojection, or for
+        a track without a landmark the epipolar line of its first view. False where neither
+        can be tested, and for every track while there is no map.
+
+        The front-end uses it to keep a track the odometry rejected when another tracker's
+        position for it passes (``FrontendConfig.outlier_rescue``)."""
+        ids = np.asarray(track_ids, np.int64).reshape(-1)
+        nrm = np.asarray(normalized, np.float64)
+        if nrm.shape != (len(ids), 2):
+            raise ValueError(f"normalized must have shape ({len(ids)}, 2), got {nrm.shape}")
+        ok = np.zeros(len(ids), bool)
+        if not self._initialized or self._state == "lost" or not len(ids):
+            return ok
+        cTw = _inv(self._last_pose)
+        mapped = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
+        if mapped.any():
+            X = np.stack([self._landmarks[int(i)] for i in ids[mapped]])
+            proj = X @ cTw[:3, :3].T + cTw[:3, 3]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - nrm[mapped], axis=1)
+            limit = self.config.outlier_threshold_px * self._k / self.focal
+            ok[mapped] = (proj[:, 2] > 0) & (err < limit)
+        for js, err in self._first_view_errors(self._last_pose, ids, nrm, ~mapped):
+            ok[js] = err <= self._first_view_limit_px
+        return ok
+
+    @property
+    def _first_view_limit_px(self) -> float:
+        """Sampson distance to the epipolar line of its first view that flags a track."""
+        return 1.5 * self.config.epipolar_outlier_px * self._k
+
+    def _first_view_errors(self, pose, ids, nrm, candidates):
+        """(rows, Sampson distance in px) per first-view frame, for the ``candidates`` rows
+        that are tracks without a landmark with a first view, against the camera ``pose``."""
         first = self._first_view
         groups: dict[int, list[int]] = {}
-        for j in np.flatnonzero(inliers):
+        for j in np.flatnonzero(candidates):
             tid = int(ids[j])
             if tid not in self._landmarks and tid in first:
                 groups.setdefault(first[tid][0], []).append(j)
-        self._remember_first_views(ids, nrm, inliers)
         for frame, js in groups.items():
             rel = _inv(pose) @ self._frames[frame].pose  # camera_T_first
             if np.linalg.norm(rel[:3, 3]) == 0:
@@ -403,8 +433,16 @@ class Odometry(Initialisation):
             E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
             js = np.asarray(js)
             n1 = np.stack([first[int(ids[j])][1] for j in js])
-            err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
-            inliers[js[err > 1.5 * cfg.epipolar_outlier_px * self._k]] = False
+            yield js, np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
+
+    def _check_unmapped(self, pose, ids, nrm, inliers) -> None:
+        """Flag tracks without a landmark whose point left the epipolar line of its first view
+        (the baseline since the track began, wider than frame to frame); remember first views
+        of new tracks."""
+        checks = list(self._first_view_errors(pose, ids, nrm, inliers))
+        self._remember_first_views(ids, nrm, inliers)
+        for js, err in checks:
+            inliers[js[err > self._first_view_limit_px]] = False
 
     def _remember_first_views(self, ids, nrm, inliers, frame: int | None = None) -> None:
         """Frame ``frame`` (default: the one about to be added) is the first view of the

@@ -166,6 +166,14 @@ class TrackTable:
         self.history = self.history[keep]
         return ended
 
+    def correct(self, rows: np.ndarray, points: np.ndarray) -> None:
+        """Replace this frame's position of the tracks ``rows`` (indices) by ``points``."""
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        points = np.asarray(points, np.float32).reshape(len(rows), 2)
+        self.velocity[rows] += points - self.points[rows]
+        self.points[rows] = points
+        self.history[rows, -1] = points
+
     def set_anchor(self) -> None:
         """Make the current frame the anchor: every live track's anchor = its position."""
         self.anchor = self.points.copy()
