@@ -2,7 +2,8 @@
 
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--seed 0[,4,5 ...]] [--motion-prior] [--border-band PX|off]
+                            [--seed 0[,4,5 ...]] [--motion-prior] [--outlier-rescue]
+                            [--border-band PX|off]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -70,6 +71,7 @@ def run_one(
     flow_outlier_px: float | None = None,
     motion_prior: bool = False,
     border_band: float | str | None = "default",
+    outlier_rescue: bool = False,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -78,6 +80,7 @@ def run_one(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
         + ["--tracking", tracking]
         + (["--motion-prior"] if motion_prior else [])
+        + (["--outlier-rescue"] if outlier_rescue else [])
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
         + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
@@ -228,6 +231,11 @@ def main(argv: list[str] | None = None) -> int:
         help="front-end motion prior (vo-front --motion-prior; default off)",
     )
     p.add_argument(
+        "--outlier-rescue",
+        action="store_true",
+        help="front-end outlier rescue (vo-front --outlier-rescue; default off)",
+    )
+    p.add_argument(
         "--flow-outlier-px",
         type=float,
         default=None,
@@ -283,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.flow_outlier_px,
                     args.motion_prior,
                     args.border_band,
+                    args.outlier_rescue,
                 )
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
@@ -313,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_seeds": args.seed,
             "flow_outlier_px": args.flow_outlier_px,
             "motion_prior": args.motion_prior,
+            "outlier_rescue": args.outlier_rescue,
             "border_band": args.border_band,
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),

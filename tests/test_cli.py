@@ -212,6 +212,17 @@ def test_motion_prior_option_reaches_the_frontend(sequence, tmp_path):
         assert json.loads((out / "metrics.json").read_text())["motion_prior"] is expected
 
 
+def test_outlier_rescue_option_reaches_the_frontend(sequence, tmp_path):
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
+    for flags, expected in (([], False), (["--outlier-rescue"], True)):
+        out = tmp_path / str(expected)
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
+        assert json.loads((out / "metrics.json").read_text())["outlier_rescue"] is expected
+    out = tmp_path / "klt"  # KLT has no fallback tracker to rescue with
+    assert cli.main(args + ["--tracker", "klt", "--out", str(out), "--outlier-rescue"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["outlier_rescue"] is False
+
+
 def test_border_band_option_reaches_the_frontend(sequence, tmp_path, capsys):
     args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
     for flags, expected in (

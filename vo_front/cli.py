@@ -1,7 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
-             [--motion-prior]
+             [--motion-prior] [--outlier-rescue]
              [--flow-outlier-px PX] [--border-band PX|off]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
@@ -121,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="search each track near its constant-velocity position (KLT starts there, the "
         "learned tracker searches within a radius); default off, see FrontendConfig",
+    )
+    p.add_argument(
+        "--outlier-rescue",
+        action="store_true",
+        help="keep tracks the odometry rejects where KLT's position for them agrees with the "
+        "pose (learned tracker; longer tracks on slow motion); default off, see FrontendConfig",
     )
     p.add_argument(
         "--flow-outlier-px",
@@ -259,6 +265,7 @@ def run(args: argparse.Namespace) -> dict:
         tracker=args.tracker,
         anchored=anchored,
         motion_prior=args.motion_prior,
+        outlier_rescue=args.outlier_rescue,
         flow_outlier_px=args.flow_outlier_px,
         border_band=args.border_band,
     )
@@ -272,6 +279,7 @@ def run(args: argparse.Namespace) -> dict:
             "tracker": args.tracker,
             "tracking": "anchored" if frontend.anchored else "chained",
             "motion_prior": args.motion_prior,
+            "outlier_rescue": frontend.config.outlier_rescue and frontend.border_fallback,
             "flow_outlier_px": args.flow_outlier_px,
             "border_band": args.border_band if frontend.border_fallback else None,
             "sequence_frames": len(seq),

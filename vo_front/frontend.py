@@ -127,11 +127,11 @@ class FrontendConfig:
     # outlier rescue, with the border fallback: a tracked point the odometry rejects is
     # tracked again by KLT from the previous frame; where KLT's position differs from the
     # rejected one and agrees with the frame's pose (Odometry.check_tracks) the track lives
-    # on at it and is moved by KLT until the next anchor. The learned tracker's wrong matches
-    # in the image interior ended tracks that KLT follows: rendered tuning handheld seed 1,
-    # 251 outlier ends vs KLT's 78; mean track length of the learned front-end on the slow
-    # tuning sequences 30.6-41.0 -> 34.0-45.0 frames (README, Visual odometry)
-    outlier_rescue: bool = True
+    # on at it and is moved by KLT until the next anchor. It wins back the slow-motion
+    # track length the learned tracker's interior wrong matches cost (rendered handheld
+    # tuning seed 1: 251 outlier ends -> 88, KLT 78) but costs ATE on fast motion (validation
+    # fast median 0.31 -> 0.50 % of the path), so it is off (README, "Outlier rescue")
+    outlier_rescue: bool = False
 
 
 @dataclass
