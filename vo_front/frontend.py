@@ -11,7 +11,7 @@ One call of `Frontend.process` per frame::
           -> re-detection             (tracker.detect where tracks were lost; anchored:
                                        only on the frame that becomes the next anchor)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
-          -> outlier rescue           (learned tracker: rejected tracks moved by KLT
+          -> outlier rescue           (opt-in, learned tracker: rejected tracks moved by KLT
                                        instead, kept where that agrees with the pose)
           -> end geometric outliers
           -> FrameResult
