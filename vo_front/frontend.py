@@ -428,8 +428,9 @@ class Frontend:
         self, feats, points: np.ndarray, status: np.ndarray, confidence: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The tracker's output with the tracks near the image edge (FrontendConfig.border_band)
-        moved by KLT from the previous frame instead, on the features' ``image`` (what the
-        tracker saw: the learned tracker's may be denoised)."""
+        and the rescued ones (until the next anchor) moved by KLT from the previous frame
+        instead, on the features' ``image`` (what the tracker saw: the learned tracker's may be
+        denoised)."""
         table = self.table
         shape = (self.camera.height, self.camera.width)
         band = float(self.config.border_band)
