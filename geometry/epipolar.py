@@ -260,6 +260,7 @@ def best_relative_pose(
     directions: int = 200,
     keep: int = 3,
     margin: float = 0.5,
+    incumbent: tuple[str, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[RelativePose, str]:
     """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts.
 
@@ -274,6 +275,13 @@ def best_relative_pose(
     ``rel``'s (one that fits about as well stays: a sound start is not perturbed). Not an
     inlier count: the wrong model bends to take in a few of the tracker's wrong matches and
     so counts more inliers at a 2 px threshold.
+    ``incumbent``, ``(name, R, t)``: the previous frame's pose against the same reference,
+    refined; it competes with ``rel`` with no margin, and the better of the two is the pose
+    to beat. In a narrow view RANSAC can jump to a wrong pose that fits almost as well
+    (rendered fast validation seed 15: translation 60 deg off at 150 tracks, median Sampson
+    0.044 px against 0.035 px for the previous frame's pose refined, 0.037 px for the truth),
+    and the first try can be the wrong one (fast tuning seed 1: RANSAC 0.041 px, then right
+    at 0.035 px against the carried wrong pose's 0.040 px): so neither is favoured.
     Returns the pose and the start it came from: "ransac", a start's name, or "the
     rotation-only fit".
     """
@@ -283,15 +291,24 @@ def best_relative_pose(
         dirs = _sphere(directions)
         costs = [median_sampson(rotation, d, a, b) for d in dirs]
         cands += [("the rotation-only fit", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
-    best, best_from = rel, "ransac"
-    ransac_cost = median_sampson(rel.R, rel.t, a, b) if rel.success else np.inf
-    best_cost = margin * ransac_cost
     finite = _finite_mask(a, b)
-    for name, R, t in cands:
+
+    def refine(R, t) -> RelativePose:  # recover_pose on the start's own inliers
         E = essential_from_pose(R, t)
         mask = np.zeros(len(a), bool)
         mask[finite] = np.abs(sampson_error(E, a[finite], b[finite])) < inlier_threshold
-        alt = recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)
+        return recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)
+
+    best, best_from = rel, "ransac"
+    held_cost = median_sampson(rel.R, rel.t, a, b) if rel.success else np.inf
+    if incumbent is not None:
+        alt = refine(incumbent[1], incumbent[2])
+        cost = median_sampson(alt.R, alt.t, a, b) if alt.success else np.inf
+        if cost < held_cost:
+            best, best_from, held_cost = alt, incumbent[0], cost
+    best_cost = margin * held_cost
+    for name, R, t in cands:
+        alt = refine(R, t)
         if not alt.success:
             continue
         cost = median_sampson(alt.R, alt.t, a, b)

@@ -202,3 +202,30 @@ def test_best_relative_pose_keeps_a_good_ransac_pose():
         rel, n1, n2, 2.0 / F, starts=[bad_start], rotation=epipolar.fit_rotation(n1, n2).R
     )
     assert source == "ransac" and best is rel  # nothing fits decisively better
+
+
+def test_best_relative_pose_takes_the_better_of_ransac_and_the_incumbent():
+    # ~1 deg of parallax: a wrong pose in a local minimum (translation 60 deg off) against
+    # one near the truth, as RANSAC's pose or as the previous frame's (the incumbent)
+    _, R, t, n1, n2, _ = two_views(seed=3, noise_px=0.1, t=(0.08, 0.01, 0.02))
+    thr = 2.0 / F
+    R_bad = cv2.Rodrigues(np.array([0.0, 0.02, 0.0]))[0] @ R
+    t_bad = _unit(cv2.Rodrigues(np.array([0.0, 0.0, np.pi / 3]))[0] @ t)
+    ess = epipolar.estimate_essential(n1, n2, threshold_px=1.0, focal_px=F)
+    good = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=thr)
+    none = np.zeros(len(n1), bool)
+    wrong = epipolar.best_relative_pose(
+        epipolar.RelativePose(False, np.eye(3), t_bad, none, "no RANSAC pose"),
+        n1,
+        n2,
+        thr,
+        incumbent=("wrong", R_bad, t_bad),
+    )[0]
+    assert rot_deg(wrong.R, R) > 0.5  # refined, it stays in its local minimum
+    near_truth = ("previous", R, _unit(t + 0.02))
+    best, source = epipolar.best_relative_pose(wrong, n1, n2, thr, incumbent=near_truth)
+    assert source == "previous" and rot_deg(best.R, R) < 0.2
+    best, source = epipolar.best_relative_pose(
+        good, n1, n2, thr, incumbent=("previous", R_bad, t_bad)
+    )
+    assert source == "ransac" and best is good

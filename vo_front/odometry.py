@@ -93,6 +93,8 @@ class Odometry(Initialisation):
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
         self._init_last: tuple | None = None  # last two-view pose tried: ref, R, t, ids, xy
+        self._init_confirmable = False  # that try had the previous frame's pose to compete with
+        self._init_waited = False  # the last frame held back a first try (confirm on this one)
         self._recent: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames since keyframe
         self._first_view: dict[int, tuple[int, np.ndarray]] = {}  # unmapped track -> frame, xy
         self._noise_px = self.config.nominal_noise_px  # running estimate of the track noise
@@ -428,10 +430,11 @@ class Odometry(Initialisation):
                 groups.setdefault(first[tid][0], []).append(j)
         for frame, js in groups.items():
             rel = _inv(pose) @ self._frames[frame].pose  # camera_T_first
-            if np.linalg.norm(rel[:3, 3]) == 0:
+            js = np.asarray(js)
+            if np.linalg.norm(rel[:3, 3]) == 0:  # no baseline (first seen here): no evidence
+                yield js, np.zeros(len(js))
                 continue
             E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
-            js = np.asarray(js)
             n1 = np.stack([first[int(ids[j])][1] for j in js])
             yield js, np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
 

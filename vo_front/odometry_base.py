@@ -29,10 +29,11 @@ class OdometryConfig:
     # at 160x120; real starts measured 9 (rendered), 10 (TUM), 50 (KITTI)
     init_min_model_ratio: float = 4.0
     init_max_frames: int = 60  # frames kept while waiting for parallax
-    # the two-view pose of the initialisation: also refined from the previous frame's pose
-    # and from the rotation-only fit, and replaced where one of those fits twice as well
-    # (median Sampson error): at a small baseline RANSAC's pose can sit in a local minimum
-    # with its translation tens of degrees off
+    # the two-view pose of the initialisation: RANSAC's or the previous frame's (refined),
+    # whichever fits better (median Sampson error), replaced where one refined from the
+    # rotation-only fit fits twice as well; a first try waits a frame for that comparison.
+    # At a small baseline RANSAC's pose can sit in a local minimum, or jump to a wrong pose
+    # that fits almost as well, with its translation tens of degrees off
     init_multistart: bool = True
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
     keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain

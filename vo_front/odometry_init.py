@@ -20,6 +20,7 @@ class Initialisation:
 
     def _initialize(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         cfg = self.config
+        waited, self._init_waited = self._init_waited, False
         if inliers.sum() < cfg.min_tracks:  # blind: no keyframe, the window waits
             pose = self._last_pose.copy()
             self._add_frame(timestamp, pose, None)
@@ -108,6 +109,15 @@ class Initialisation:
         if good.sum() < cfg.init_min_landmarks:
             msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
             return self._result(pose, inliers, False, "initializing", msg, timings)
+        if cfg.init_multistart and not self._init_confirmable and not waited:
+            # a first try has had no previous pose to compete with (best_relative_pose):
+            # wait one frame for one (at most one: the reference may move on)
+            self._init_waited = True
+            msg = (
+                "initializing: first two-view pose against this reference; confirming it on the"
+                " next frame"
+            )
+            return self._result(pose, inliers, False, "initializing", msg, timings)
         # accept: the reference and the current frame are the first two keyframes of the map
         inliers[ib[~rel.inliers]] = False
         pose = ref_pose @ _inv(T21)
@@ -191,21 +201,23 @@ class Initialisation:
         return views
 
     def _init_best_pose(self, rel, ref_index, rotation, ids, n1, n2, threshold):
-        """RANSAC's two-view pose, or a better-scoring one refined from the previous frame's
-        pose against the same reference (turned by the rotation between the two frames) or
-        from the rotation-only fit (:func:`geometry.epipolar.best_relative_pose`)."""
-        starts = []
+        """RANSAC's two-view pose or the previous frame's against the same reference (turned
+        by the rotation between the two frames, refined), whichever fits better, or a clearly
+        better-scoring one refined from the rotation-only fit
+        (:func:`geometry.epipolar.best_relative_pose`)."""
+        previous = None
         last = self._init_last
         if last is not None and last[0] == ref_index:
             _, R, t, last_ids, last_nrm = last
             ia, ib = _match(last_ids, ids)
             if len(ia) >= self.config.min_tracks:
                 step = epipolar.fit_rotation(last_nrm[ia], n2[ib]).R  # previous -> this frame
-                starts.append(("the previous frame's pose", step @ R, step @ t))
+                previous = ("the previous frame's pose", step @ R, step @ t)
         rel, rel_from = epipolar.best_relative_pose(
-            rel, n1, n2, threshold, starts=starts, rotation=rotation
+            rel, n1, n2, threshold, rotation=rotation, incumbent=previous
         )
         self._init_last = (ref_index, rel.R, rel.t, ids, n2)
+        self._init_confirmable = previous is not None
         return rel, rel_from
 
     def _init_reference(self, ids, inliers):
