@@ -538,8 +538,8 @@ def test_map_refill_keeps_tracking_when_the_landmarks_run_out(refill):
     odo._landmarks.clear()  # the map ran out
     results += [odo.update(*f) for f in frames[50:]]
     states = [r.state for r in results[50:]]
-    if refill == 0:  # lost at once, or after one frame of the rotation fallback
-        assert "lost" in states[:2], states
+    if refill == 0:
+        assert states[0] == "lost"
         return
     assert set(states) == {"tracking"}, states
     # the scale carries over: est / true step length after the refill as before it
@@ -622,17 +622,3 @@ def test_check_tracks_accepts_true_positions_and_rejects_moved_ones():
     unknown = odo.check_tracks(np.array([10**6]), nrm[:1])
     assert not unknown.any()  # no landmark and no first view: cannot be tested
 
-
-@pytest.mark.parametrize("multistart", [True, False])
-def test_first_two_view_pose_is_confirmed_on_the_next_frame(multistart):
-    """The first map is not built on the first two-view try against a reference: the next
-    frame's RANSAC pose competes with that try's, refined (at most one frame of waiting)."""
-    frames = make_tracks(_motion("orbit", 20), seed=2)
-    odo, results = run(frames, OdometryConfig(init_multistart=multistart))
-    first_map = next(i for i, r in enumerate(results) if r.message.startswith("initialised"))
-    waits = [i for i, r in enumerate(results) if "confirming it on the next frame" in r.message]
-    if multistart:
-        assert waits == [first_map - 1]
-    else:
-        assert waits == []
-    assert results[-1].state == "tracking"

@@ -93,8 +93,6 @@ class Odometry(Initialisation):
         self._init_kf: int | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
         self._init_last: tuple | None = None  # last two-view pose tried: ref, R, t, ids, xy
-        self._init_confirmable = False  # that try had the previous frame's pose to compete with
-        self._init_waited = False  # the last frame held back a first try (confirm on this one)
         self._recent: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames since keyframe
         self._first_view: dict[int, tuple[int, np.ndarray]] = {}  # unmapped track -> frame, xy
         self._noise_px = self.config.nominal_noise_px  # running estimate of the track noise

@@ -31,9 +31,9 @@ class OdometryConfig:
     init_max_frames: int = 60  # frames kept while waiting for parallax
     # the two-view pose of the initialisation: RANSAC's or the previous frame's (refined),
     # whichever fits better (median Sampson error), replaced where one refined from the
-    # rotation-only fit fits twice as well; a first try waits a frame for that comparison.
-    # At a small baseline RANSAC's pose can sit in a local minimum, or jump to a wrong pose
-    # that fits almost as well, with its translation tens of degrees off
+    # rotation-only fit fits twice as well. At a small baseline RANSAC's pose can sit in a
+    # local minimum, or jump to a wrong pose that fits almost as well, with its translation
+    # tens of degrees off
     init_multistart: bool = True
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
     keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain

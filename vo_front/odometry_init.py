@@ -20,7 +20,6 @@ class Initialisation:
 
     def _initialize(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         cfg = self.config
-        waited, self._init_waited = self._init_waited, False
         if inliers.sum() < cfg.min_tracks:  # blind: no keyframe, the window waits
             pose = self._last_pose.copy()
             self._add_frame(timestamp, pose, None)
@@ -108,15 +107,6 @@ class Initialisation:
             return self._result(pose, inliers, False, "initializing", msg, timings)
         if good.sum() < cfg.init_min_landmarks:
             msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
-            return self._result(pose, inliers, False, "initializing", msg, timings)
-        if cfg.init_multistart and not self._init_confirmable and not waited:
-            # a first try has had no previous pose to compete with (best_relative_pose):
-            # wait one frame for one (at most one: the reference may move on)
-            self._init_waited = True
-            msg = (
-                "initializing: first two-view pose against this reference; confirming it on the"
-                " next frame"
-            )
             return self._result(pose, inliers, False, "initializing", msg, timings)
         # accept: the reference and the current frame are the first two keyframes of the map
         inliers[ib[~rel.inliers]] = False
@@ -217,7 +207,6 @@ class Initialisation:
             rel, n1, n2, threshold, rotation=rotation, incumbent=previous
         )
         self._init_last = (ref_index, rel.R, rel.t, ids, n2)
-        self._init_confirmable = previous is not None
         return rel, rel_from
 
     def _init_reference(self, ids, inliers):
