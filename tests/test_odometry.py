@@ -621,4 +621,3 @@ def test_check_tracks_accepts_true_positions_and_rejects_moved_ones():
     assert bad[mapped].mean() < 0.05 and bad[first].mean() < 0.2
     unknown = odo.check_tracks(np.array([10**6]), nrm[:1])
     assert not unknown.any()  # no landmark and no first view: cannot be tested
-
