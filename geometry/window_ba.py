@@ -12,8 +12,8 @@ its observations while a kept keyframe sees it.
 Why not a fixed-lag smoother (:mod:`geometry.smoother`): that linearises each landmark once,
 when it is marginalised, and runs a few iterations per keyframe; on ground-truth tracks with
 0.3 px of noise (``benchmarks/scale_drift.py --tracker truth``) it let a fast pan's scale
-fall 3x, where a bundle adjustment of the same keyframes reaches the truth (README, "The
-smoother").
+fall 3x, where a bundle adjustment of the same keyframes reaches the truth (docs/vo_changes.md,
+"The smoother: sliding-window bundle adjustment").
 
 Same interface as :class:`geometry.smoother.KeyframeSmoother`; use
 :func:`geometry.smoother.make_smoother` to get the one ``SmootherConfig.backend`` names.

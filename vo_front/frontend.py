@@ -108,14 +108,14 @@ class FrontendConfig:
     # tracks by more than flow_outlier_px ends (a jump to a wrong match, which the epipolar
     # test misses when it runs along the epipolar line); None = off. Off by default: at 3 px
     # it helped fast motion (rendered tuning seeds) but shortened every track and left the
-    # benchmark's ATE mixed (README, Visual odometry)
+    # benchmark's ATE mixed (docs/vo_experiments.md)
     flow_outlier_px: float | None = None
     flow_neighbours: int = 8
     # motion prior: each track is expected at its last position + its last step (a new
     # track: + the median step of the others); KLT starts its search there, the learned
     # tracker searches only within LearnedConfig.search_radius of it. Off by default: it
     # helped KLT on 7 of 11 rendered tuning sequences but hurt it on the benchmark's, and
-    # hurt the learned tracker on 9 of 11 (README, Visual odometry)
+    # hurt the learned tracker on 9 of 11 (docs/vo_experiments.md)
     motion_prior: bool = False
     # border fallback, for trackers with border_fallback = True (the learned one): a track
     # whose previous, constant-velocity or tracked position lies within border_band px of
@@ -130,7 +130,7 @@ class FrontendConfig:
     # on at it and is moved by KLT until the next anchor. It wins back the slow-motion
     # track length the learned tracker's interior wrong matches cost (rendered handheld
     # tuning seed 1: 251 outlier ends -> 88, KLT 78) but costs ATE on fast motion (validation
-    # fast median 0.31 -> 0.50 % of the path), so it is off (README, "Outlier rescue")
+    # fast median 0.31 -> 0.50 % of the path), so it is off (docs/vo_changes.md)
     outlier_rescue: bool = False
 
 

@@ -62,7 +62,7 @@ class OdometryConfig:
     # view and the previous frame before PnP (fast pans outrun keyframe triangulation).
     # Rendered fast tuning seeds 1-3, learned ATE (m): off 0.255 / 0.542 / 0.017 (KLT lost 3
     # frames), 40: 0.044 / 0.026 / 0.017 (1 lost), 80: 0.033 / 0.020 / 0.017 (none lost);
-    # on seeds 6-8, rendered later, mixed (README, Visual odometry)
+    # on seeds 6-8, rendered later, mixed (docs/vo_experiments.md)
     refill_min_landmarks: int = 80
     # least ray angle of a refill landmark, used where the camera moved at least tan(angle)
     # x the scene depth since the track's first view (else the keyframe angle: turning in
