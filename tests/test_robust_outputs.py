@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import subprocess
 import sys
@@ -239,20 +238,26 @@ def test_disk_full_is_a_one_line_error(sequence, tmp_path, monkeypatch, capsys):
 
 
 # --- what the recording says ---------------------------------------------------------------
-def test_tracking_loss_and_recovery_are_in_the_recording(sequence, tmp_path):
-    seq = tmp_path / "seq"
-    shutil.copytree(sequence, seq)
-    frames = sorted((seq / "rgb").iterdir())
-    for p in frames[15:20]:  # a covered lens
+def test_tracking_loss_and_recovery_are_in_the_recording(tmp_path):
+    from vo_front.synthetic import SyntheticConfig, render_sequence
+
+    # forward motion at 160x120 builds parallax slowly: KLT's new map after the spell needs
+    # ~27 frames to reach the 1.5 deg ray angle, so this sequence is longer than N
+    n = 70
+    seq = render_sequence(
+        tmp_path / "seq",
+        SyntheticConfig(frames=n, width=160, height=120, profile="forward", seed=1),
+    )
+    for p in sorted((seq / "rgb").iterdir())[15:20]:  # a covered lens
         cv2.imwrite(str(p), np.zeros((120, 160, 3), np.uint8))
     out = tmp_path / "run"
     assert cli.main(argv(seq, out)) == 0
     log = rrd_log(out / "recording.rrd")
     assert "[lost]" in log[15] and "no texture" in log[15] and "tracking lost" in log[15]
     assert all("no texture" in log[i] for i in range(16, 20))
-    init = [i for i in range(20, N) if "initialised" in log.get(i, "")]
+    init = [i for i in range(20, n) if "initialised" in log.get(i, "")]
     assert init, log  # re-initialised after the spell, and it says so
     m = json.loads((out / "metrics.json").read_text())
-    assert m["partial"] is False and m["frames"] == N and m["states"].get("lost", 0) >= 1
+    assert m["partial"] is False and m["frames"] == n and m["states"].get("lost", 0) >= 1
     assert csv_frames(out / "tracks.csv").isdisjoint(range(15, 20))  # no tracks while blind
-    assert len(read_tum(out / "trajectory.txt")) == N
+    assert len(read_tum(out / "trajectory.txt")) == n
