@@ -250,6 +250,54 @@ def _sphere(count: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
+@dataclass
+class PoseCandidate:
+    """A refined two-view pose, where it started from, and its :func:`median_sampson`."""
+
+    name: str
+    pose: RelativePose
+    cost: float
+
+
+def relative_pose_candidates(
+    rel: RelativePose,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    inlier_threshold: float,
+    starts: list[tuple[str, np.ndarray, np.ndarray]] = (),
+    rotation: np.ndarray | None = None,
+    directions: int = 200,
+    keep: int = 3,
+    incumbent: tuple[str, np.ndarray, np.ndarray] | None = None,
+) -> list[PoseCandidate]:
+    """``rel`` (from :func:`recover_pose`, named "ransac") and the poses refined from other
+    starts, in this order: ``incumbent``, ``starts`` (``(name, R, t)`` each), and with
+    ``rotation`` (the rotation-only fit) that rotation with the ``keep`` best of
+    ``directions`` translation directions ("the rotation-only fit"). Each start is refined
+    by :func:`recover_pose` on its own inliers; starts whose refinement fails are left out
+    (as is ``rel`` where it failed)."""
+    a, b = _pair(n1, n2)
+    finite = _finite_mask(a, b)
+
+    def refine(R, t) -> RelativePose:  # recover_pose on the start's own inliers
+        E = essential_from_pose(R, t)
+        mask = np.zeros(len(a), bool)
+        mask[finite] = np.abs(sampson_error(E, a[finite], b[finite])) < inlier_threshold
+        return recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)
+
+    out = [PoseCandidate("ransac", rel, median_sampson(rel.R, rel.t, a, b))] if rel.success else []
+    todo = ([incumbent] if incumbent is not None else []) + list(starts)
+    if rotation is not None and directions > 0:
+        dirs = _sphere(directions)
+        costs = [median_sampson(rotation, d, a, b) for d in dirs]
+        todo += [("the rotation-only fit", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
+    for name, R, t in todo:
+        alt = refine(R, t)
+        if alt.success:
+            out.append(PoseCandidate(name, alt, median_sampson(alt.R, alt.t, a, b)))
+    return out
+
+
 def best_relative_pose(
     rel: RelativePose,
     n1: np.ndarray,
@@ -261,8 +309,10 @@ def best_relative_pose(
     keep: int = 3,
     margin: float = 0.5,
     incumbent: tuple[str, np.ndarray, np.ndarray] | None = None,
+    candidates: list[PoseCandidate] | None = None,
 ) -> tuple[RelativePose, str]:
-    """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts.
+    """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts
+    (:func:`relative_pose_candidates`, or the given ``candidates`` of it).
 
     At a small baseline the rotation and the translation direction trade off: RANSAC's
     model and its refinement can settle in a local minimum with the translation tens of
@@ -270,11 +320,10 @@ def best_relative_pose(
     6x the true pose's). Other starts: ``starts``, ``(name, R, t)`` (e.g. the previous
     frame's pose against the same reference) and, with ``rotation`` (the rotation-only
     fit), that rotation with the ``keep`` best of ``directions`` translation directions.
-    Each start is refined by :func:`recover_pose` on its own inliers; the one with the
-    lowest :func:`median_sampson` replaces ``rel`` only where that is below ``margin`` x
-    ``rel``'s (one that fits about as well stays: a sound start is not perturbed). Not an
-    inlier count: the wrong model bends to take in a few of the tracker's wrong matches and
-    so counts more inliers at a 2 px threshold.
+    The one with the lowest :func:`median_sampson` replaces ``rel`` only where that is below
+    ``margin`` x ``rel``'s (one that fits about as well stays: a sound start is not
+    perturbed). Not an inlier count: the wrong model bends to take in a few of the tracker's
+    wrong matches and so counts more inliers at a 2 px threshold.
     ``incumbent``, ``(name, R, t)``: the previous frame's pose against the same reference,
     refined; it competes with ``rel`` with no margin, and the better of the two is the pose
     to beat. In a narrow view RANSAC can jump to a wrong pose that fits almost as well
@@ -285,35 +334,23 @@ def best_relative_pose(
     Returns the pose and the start it came from: "ransac", a start's name, or "the
     rotation-only fit".
     """
-    a, b = _pair(n1, n2)
-    cands = list(starts)
-    if rotation is not None and directions > 0:
-        dirs = _sphere(directions)
-        costs = [median_sampson(rotation, d, a, b) for d in dirs]
-        cands += [("the rotation-only fit", rotation, dirs[k]) for k in np.argsort(costs)[:keep]]
-    finite = _finite_mask(a, b)
-
-    def refine(R, t) -> RelativePose:  # recover_pose on the start's own inliers
-        E = essential_from_pose(R, t)
-        mask = np.zeros(len(a), bool)
-        mask[finite] = np.abs(sampson_error(E, a[finite], b[finite])) < inlier_threshold
-        return recover_pose(E, a, b, mask, inlier_threshold=inlier_threshold, adaptive=True)
-
+    if candidates is None:
+        candidates = relative_pose_candidates(
+            rel, n1, n2, inlier_threshold, starts, rotation, directions, keep, incumbent
+        )
     best, best_from = rel, "ransac"
-    held_cost = median_sampson(rel.R, rel.t, a, b) if rel.success else np.inf
-    if incumbent is not None:
-        alt = refine(incumbent[1], incumbent[2])
-        cost = median_sampson(alt.R, alt.t, a, b) if alt.success else np.inf
-        if cost < held_cost:
-            best, best_from, held_cost = alt, incumbent[0], cost
+    held_cost = np.inf
+    rest = []
+    for c in candidates:
+        if c.name == "ransac" or (incumbent is not None and c.name == incumbent[0]):
+            if c.cost < held_cost:
+                best, best_from, held_cost = c.pose, c.name, c.cost
+        else:
+            rest.append(c)
     best_cost = margin * held_cost
-    for name, R, t in cands:
-        alt = refine(R, t)
-        if not alt.success:
-            continue
-        cost = median_sampson(alt.R, alt.t, a, b)
-        if cost < best_cost:
-            best, best_from, best_cost = alt, name, cost
+    for c in rest:
+        if c.cost < best_cost:
+            best, best_from, best_cost = c.pose, c.name, c.cost
     return best, best_from
 
 

@@ -45,12 +45,20 @@ def _motion(kind: str, n: int, step: float = 0.05) -> np.ndarray:
 
 
 def make_tracks(
-    poses, noise_px=0.5, seed=0, n_points=1500, max_tracks=250, end_prob=0.02, surround=False
+    poses,
+    noise_px=0.5,
+    seed=0,
+    n_points=1500,
+    max_tracks=250,
+    end_prob=0.02,
+    surround=False,
+    camera=CAM,
+    box=((-6, -3, 3), (6, 3, 12)),
 ):
     """Project random landmarks; tracks end (leave image, or at random) and new ids start.
 
-    Landmarks fill a box ahead of the start pose, or with ``surround`` a shell 4-12 units
-    around the origin (for long turns).
+    Landmarks fill ``box`` (min and max corner) ahead of the start pose, or with
+    ``surround`` a shell 4-12 units around the origin (for long turns).
     """
     rng = np.random.default_rng(seed)
     if surround:
@@ -58,15 +66,15 @@ def make_tracks(
         d[:, 1] *= 0.3
         pts = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(4, 12, (4 * n_points, 1))
     else:
-        pts = rng.uniform([-6, -3, 3], [6, 3, 12], (n_points, 3))
+        pts = rng.uniform(*box, (n_points, 3))
     frames, track_of, next_id = [], {}, 0
     for i, T in enumerate(poses):
         cTw = np.linalg.inv(T)
         Pc = pts @ cTw[:3, :3].T + cTw[:3, 3]
         front = Pc[:, 2] > 0.5
         uv = np.full((len(pts), 2), -1e9)
-        uv[front] = CAM.project(Pc[front])
-        vis = front & CAM.in_image(uv)
+        uv[front] = camera.project(Pc[front])
+        vis = front & camera.in_image(uv)
         for lm in list(track_of):
             if not vis[lm] or rng.random() < end_prob:
                 del track_of[lm]
@@ -79,12 +87,12 @@ def make_tracks(
         lms = np.array(sorted(track_of), dtype=int)
         ids = np.array([track_of[m] for m in lms], dtype=np.int64)
         px = (uv[lms] + rng.normal(0, noise_px, (len(lms), 2))).astype(np.float32)
-        frames.append((0.1 * i, ids, px, CAM.undistort_points(px)))
+        frames.append((0.1 * i, ids, px, camera.undistort_points(px)))
     return frames
 
 
-def run(frames, config=None) -> tuple[Odometry, list[OdometryResult]]:
-    odo = Odometry(CAM, config)
+def run(frames, config=None, camera=CAM) -> tuple[Odometry, list[OdometryResult]]:
+    odo = Odometry(camera, config)
     return odo, [odo.update(*f) for f in frames]
 
 
@@ -621,3 +629,55 @@ def test_check_tracks_accepts_true_positions_and_rejects_moved_ones():
     assert bad[mapped].mean() < 0.05 and bad[first].mean() < 0.2
     unknown = odo.check_tracks(np.array([10**6]), nrm[:1])
     assert not unknown.any()  # no landmark and no first view: cannot be tested
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> float:
+    c = abs(float(u @ v)) / (np.linalg.norm(u) * np.linalg.norm(v))
+    return float(np.degrees(np.arccos(min(c, 1.0))))
+
+
+@pytest.mark.parametrize("multiview", [False, True])
+def test_first_map_is_the_one_the_window_fits(monkeypatch, multiview):
+    """A wrong two-view pose ranked first (as RANSAC's pose was on rendered fast validation
+    seed 11, scoring about as well as the truth) makes a wrong first map unless the other
+    candidates' maps are checked against the whole window (``init_multiview_ratio``)."""
+    real = epipolar.relative_pose_candidates
+    injected = []
+
+    def wrong_first(rel, n1, n2, thr, *args, **kwargs):
+        cands = real(rel, n1, n2, thr, *args, **kwargs)
+        if not cands:
+            return cands
+        best = min(cands, key=lambda c: c.cost)
+        # a local minimum of the two-view cost, its translation far from the best pose's
+        rot = epipolar.fit_rotation(n1, n2).R
+        minima = real(best.pose, n1, n2, thr, rotation=rot, keep=40)[1:]
+        far = [c for c in minima if _angle(c.pose.t, best.pose.t) > 20 and c.cost < 4 * best.cost]
+        if not far:
+            return cands
+        wrong = min(far, key=lambda c: c.cost)
+        injected.append(wrong)
+        ranked_first = epipolar.PoseCandidate("ransac", wrong.pose, 0.9 * best.cost)
+        ransac = epipolar.PoseCandidate("RANSAC's pose", cands[0].pose, cands[0].cost)
+        return [ranked_first, *cands[1:], ransac]
+
+    monkeypatch.setattr(epipolar, "relative_pose_candidates", wrong_first)
+    camera = PinholeCamera(640, 480, 800.0, 800.0, 319.5, 239.5)
+    poses = _motion("orbit", 20, step=0.04)
+    frames = make_tracks(poses, noise_px=0.2, camera=camera, box=((-4, -3, 10), (4, 3, 11)))
+    # no window bundle adjustment (it would mend this map too) and a low ray-angle gate (this
+    # wrong pose has smaller ray angles than the truth, the real ones had larger)
+    cfg = OdometryConfig(
+        init_multiview_ratio=1.5 if multiview else 0.0,
+        init_bundle_adjust=False,
+        init_min_parallax_deg=0.3,
+    )
+    _, results = run(frames, cfg, camera)
+    k = next(i for i, r in enumerate(results) if r.state == "tracking")
+    assert injected  # the first map's frame had a wrong pose ranked first
+    moved = results[k].pose[:3, 3] - results[0].pose[:3, 3]
+    error = _angle(moved, poses[k][:3, 3] - poses[0][:3, 3])
+    if multiview:
+        assert "window fit" in results[k].message and error < 3.0
+    else:
+        assert error > 30.0

@@ -35,6 +35,11 @@ class OdometryConfig:
     # local minimum, or jump to a wrong pose that fits almost as well, with its translation
     # tens of degrees off
     init_multistart: bool = True
+    # multi-view check of that choice: every other candidate within this factor of its median
+    # Sampson error (and with its translation more than init_multiview_min_deg away) makes
+    # its own first map, and the map whose window frames fit best is kept (0: off)
+    init_multiview_ratio: float = 1.5
+    init_multiview_min_deg: float = 5.0
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
     keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain
     keyframe_max_gap: int = 20  # frames between keyframes at most (when moving)

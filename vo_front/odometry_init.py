@@ -7,12 +7,33 @@ landmarks, the waiting window); ``Odometry`` inherits them.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from geometry import epipolar
 from geometry.smoother import bundle_adjust
 from vo_front.odometry_base import OdometryResult, _angle_deg, _inv, _match
+
+
+@dataclass
+class FirstMap:
+    """A candidate first map: the two-view pose it came from, the window's poses and the
+    landmarks, the tracks it keeps, and how well the window's frames fit it."""
+
+    rel: epipolar.RelativePose
+    poses: dict[int, np.ndarray]
+    landmarks: dict[int, np.ndarray]
+    inliers: np.ndarray  # this frame's tracks still in
+    good: np.ndarray  # matches of the pair triangulated
+    ray_angle: float  # median ray angle of the pair's inliers (deg)
+    fit_px: float  # median reprojection error over the window's frames
+
+
+def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle (deg) between two translation directions, t and -t alike."""
+    c = abs(float(u @ v)) / (np.linalg.norm(u) * np.linalg.norm(v))
+    return float(np.degrees(np.arccos(min(c, 1.0))))
 
 
 class Initialisation:
@@ -72,9 +93,11 @@ class Initialisation:
             return self._result(pose, inliers, False, "initializing", ess.message, timings)
         thr = cfg.ransac_threshold_px / self.focal * 2  # pose refinement's inlier threshold
         rel = epipolar.recover_pose(ess.E, n1, n2, ess.inliers, inlier_threshold=thr, adaptive=True)
-        rel_from = "ransac"
+        rel_from, candidates = "ransac", []
         if rel.success and cfg.init_multistart:
-            rel, rel_from = self._init_best_pose(rel, ref_index, rot.R, ids[ib], n1, n2, thr)
+            rel, rel_from, candidates = self._init_best_pose(
+                rel, ref_index, rot.R, ids[ib], n1, n2, thr
+            )
         timings["essential"] = timings.get("essential", 0.0) + 1e3 * (time.perf_counter() - tic)
         if not rel.success:
             return self._result(pose, inliers, False, "initializing", rel.message, timings)
@@ -87,39 +110,19 @@ class Initialisation:
             )
             return self._result(pose, inliers, False, state, msg, timings)
         scale, scale_note = self._init_scale(timestamp, self._frames[ref_index].timestamp)
-        T21 = rel.T  # current_T_reference
-        T21[:3, 3] *= scale
-        tri = epipolar.triangulate(
-            np.eye(4)[:3],
-            T21[:3],
-            n1,
-            n2,
-            cfg.triangulation_max_error_px / self.focal,
-            cfg.triangulation_parallax_deg,
-        )
-        good = tri.valid & rel.inliers
-        ray_angle = np.rad2deg(np.median(tri.parallax[rel.inliers & (tri.depth > 0)]))
-        if not ray_angle >= cfg.init_min_parallax_deg:
-            msg = (
-                f"initializing: too little parallax, median ray angle {ray_angle:.2f} deg"
-                f" of {cfg.init_min_parallax_deg}"
-            )
-            return self._result(pose, inliers, False, "initializing", msg, timings)
-        if good.sum() < cfg.init_min_landmarks:
-            msg = f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
-            return self._result(pose, inliers, False, "initializing", msg, timings)
-        # accept: the reference and the current frame are the first two keyframes of the map
-        inliers[ib[~rel.inliers]] = False
-        pose = ref_pose @ _inv(T21)
-        pts_w = tri.points[good] @ ref_pose[:3, :3].T + ref_pose[:3, 3]
-        for tid, X in zip(ref_ids[ia[good]], pts_w, strict=True):
-            self._landmarks[int(tid)] = X
-        # every frame of the window gets a pose: PnP, extending the map backwards in time
-        poses = self._resolve_window({ref_index: ref_pose, index: pose}, ids, nrm, inliers)
-        if cfg.init_bundle_adjust and len(poses) > 2:
-            tic = time.perf_counter()
-            poses = self._adjust_window(poses, ref_index, index, ids[inliers], nrm[inliers])
-            timings["bundle_adjust"] = 1e3 * (time.perf_counter() - tic)
+        pair = (ref_index, ref_ids, ia, ib, n1, n2, index, ids, nrm)
+        fmap = self._first_map(rel, scale, pair, inliers, timings)
+        if isinstance(fmap, str):
+            return self._result(pose, inliers, False, "initializing", fmap, timings)
+        if cfg.init_multiview_ratio > 0:
+            rival = self._best_rival(fmap, candidates, scale, pair, inliers, timings)
+            if rival is not None:
+                name, rival_fit = rival[0], rival[1]
+                rel_from = f"{name} (window fit {rival_fit:.3f} px vs {fmap.fit_px:.3f} px)"
+                fmap = rival[2]
+        inliers[:] = fmap.inliers
+        self._landmarks = fmap.landmarks
+        poses, good, ray_angle = fmap.poses, fmap.good, fmap.ray_angle
         kf0 = self._keyframes[self._init_kf]
         if kf0.frame != ref_index and kf0.frame in poses:
             # keep the window's first frame where it was (identity, or the pose before a loss)
@@ -194,7 +197,8 @@ class Initialisation:
         """RANSAC's two-view pose or the previous frame's against the same reference (turned
         by the rotation between the two frames, refined), whichever fits better, or a clearly
         better-scoring one refined from the rotation-only fit
-        (:func:`geometry.epipolar.best_relative_pose`)."""
+        (:func:`geometry.epipolar.best_relative_pose`). Returns that pose, its source and
+        every candidate."""
         previous = None
         last = self._init_last
         if last is not None and last[0] == ref_index:
@@ -203,11 +207,110 @@ class Initialisation:
             if len(ia) >= self.config.min_tracks:
                 step = epipolar.fit_rotation(last_nrm[ia], n2[ib]).R  # previous -> this frame
                 previous = ("the previous frame's pose", step @ R, step @ t)
-        rel, rel_from = epipolar.best_relative_pose(
+        candidates = epipolar.relative_pose_candidates(
             rel, n1, n2, threshold, rotation=rotation, incumbent=previous
         )
+        rel, rel_from = epipolar.best_relative_pose(
+            rel, n1, n2, threshold, incumbent=previous, candidates=candidates
+        )
         self._init_last = (ref_index, rel.R, rel.t, ids, n2)
-        return rel, rel_from
+        return rel, rel_from, candidates
+
+    def _first_map(self, rel, scale, pair, inliers, timings, gate=True) -> FirstMap | str:
+        """The map the two-view pose ``rel`` makes: landmarks triangulated from the pair, every
+        frame of the window posed by PnP and (``init_bundle_adjust``) bundle-adjusted. Leaves
+        the odometry's landmarks as they were; returns why not where the pose fails the
+        gates (ray angle, unless not ``gate``; landmark count)."""
+        cfg = self.config
+        ref_index, ref_ids, ia, ib, n1, n2, index, ids, nrm = pair
+        ref_pose = self._frames[ref_index].pose
+        T21 = rel.T  # current_T_reference
+        T21[:3, 3] *= scale
+        tri = epipolar.triangulate(
+            np.eye(4)[:3],
+            T21[:3],
+            n1,
+            n2,
+            cfg.triangulation_max_error_px / self.focal,
+            cfg.triangulation_parallax_deg,
+        )
+        good = tri.valid & rel.inliers
+        ray_angle = float(np.rad2deg(np.median(tri.parallax[rel.inliers & (tri.depth > 0)])))
+        if gate and not ray_angle >= cfg.init_min_parallax_deg:
+            return (
+                f"initializing: too little parallax, median ray angle {ray_angle:.2f} deg"
+                f" of {cfg.init_min_parallax_deg}"
+            )
+        if good.sum() < cfg.init_min_landmarks:
+            return f"initializing: only {int(good.sum())} landmarks of {cfg.init_min_landmarks}"
+        inliers = inliers.copy()
+        inliers[ib[~rel.inliers]] = False
+        pts_w = tri.points[good] @ ref_pose[:3, :3].T + ref_pose[:3, 3]
+        kept = self._landmarks
+        self._landmarks = dict(kept)
+        try:
+            for tid, X in zip(ref_ids[ia[good]], pts_w, strict=True):
+                self._landmarks[int(tid)] = X
+            # every frame of the window gets a pose: PnP, extending the map backwards in time
+            poses = {ref_index: ref_pose, index: ref_pose @ _inv(T21)}
+            poses = self._resolve_window(poses, ids, nrm, inliers)
+            if cfg.init_bundle_adjust and len(poses) > 2:
+                tic = time.perf_counter()
+                poses = self._adjust_window(poses, ref_index, index, ids[inliers], nrm[inliers])
+                timings["bundle_adjust"] = timings.get("bundle_adjust", 0.0) + 1e3 * (
+                    time.perf_counter() - tic
+                )
+            fit = self._window_fit(poses, index, ids[inliers], nrm[inliers])
+            return FirstMap(rel, poses, self._landmarks, inliers, good, ray_angle, fit)
+        finally:
+            self._landmarks = kept
+
+    def _window_fit(self, poses, index, ids, nrm) -> float:
+        """Median reprojection error (px) of the landmarks in every posed window frame."""
+        views = self._window_views()
+        views[index] = (ids, nrm)
+        errors = []
+        for f, T in poses.items():
+            vid, vnrm = views[f]
+            has = [k for k, tid in enumerate(vid) if int(tid) in self._landmarks]
+            if not has:
+                continue
+            X = np.stack([self._landmarks[int(vid[k])] for k in has])
+            cTw = _inv(T)
+            p = X @ cTw[:3, :3].T + cTw[:3, 3]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                e = np.linalg.norm(p[:, :2] / p[:, 2:3] - vnrm[has], axis=1) * self.focal
+            errors.append(np.where(p[:, 2] > 0, e, np.inf))
+        return float(np.median(np.concatenate(errors))) if errors else float("inf")
+
+    def _best_rival(self, first, candidates, scale, pair, inliers, timings):
+        """A two-view pose that lost on the pair but fits the whole window better.
+
+        Two views can leave the translation ambiguous: on rendered fast motion a pose tens of
+        degrees off fits the pair about as well as the truth. Every other candidate within
+        ``init_multiview_ratio`` of the chosen pose's median Sampson error, and with its
+        translation more than ``init_multiview_min_deg`` from the poses already tried, makes
+        its own map; the one whose window frames fit best replaces ``first`` where its median
+        reprojection error is lower. Returns ``(source, fit, map)`` or None.
+        """
+        cfg = self.config
+        chosen_cost = next((c.cost for c in candidates if c.pose is first.rel), None)
+        if chosen_cost is None:
+            return None
+        tried = [first.rel.t]
+        best = None
+        for c in sorted(candidates, key=lambda c: c.cost):
+            if c.cost > cfg.init_multiview_ratio * chosen_cost:
+                break
+            if min(_angle_between(c.pose.t, t) for t in tried) < cfg.init_multiview_min_deg:
+                continue
+            tried.append(c.pose.t)
+            rival = self._first_map(c.pose, scale, pair, inliers, timings, gate=False)
+            if isinstance(rival, str):
+                continue
+            if rival.fit_px < (best[1] if best else first.fit_px):
+                best = (c.name, rival.fit_px, rival)
+        return best
 
     def _init_reference(self, ids, inliers):
         """Oldest frame of the initialisation window sharing enough tracks with this frame.
