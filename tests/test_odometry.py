@@ -423,6 +423,8 @@ def test_config_defaults_and_validation():
         OdometryConfig(ransac_threshold_px=0)
     with pytest.raises(ValueError, match="min_pnp_points"):
         OdometryConfig(min_pnp_points=3)
+    with pytest.raises(ValueError, match="init_multiview_margin"):
+        OdometryConfig(init_multiview_margin=1.5)
     with pytest.raises(ValueError, match="camera must be"):
         Odometry(object())
 

@@ -37,9 +37,12 @@ class OdometryConfig:
     init_multistart: bool = True
     # multi-view check of that choice: every other candidate within this factor of its median
     # Sampson error (and with its translation more than init_multiview_min_deg away) makes
-    # its own first map, and the map whose window frames fit best is kept (0: off)
+    # its own first map, kept where the window's frames fit it better than margin x the
+    # chosen map (0: off). Rendered fast tuning seed 27 (learned): 0.45 -> 0.32 % of the
+    # path; with no margin KLT's fast seed 28 swapped one wrong map for a worse one
     init_multiview_ratio: float = 1.5
     init_multiview_min_deg: float = 5.0
+    init_multiview_margin: float = 0.8
     keyframe_parallax_deg: float = 1.0  # median parallax vs last keyframe for a new keyframe
     keyframe_track_ratio: float = 0.65  # new keyframe when fewer of its landmarks remain
     keyframe_max_gap: int = 20  # frames between keyframes at most (when moving)
@@ -95,6 +98,11 @@ class OdometryConfig:
         if self.init_max_frames < 1:
             raise ValueError(
                 f"OdometryConfig.init_max_frames must be >= 1, got {self.init_max_frames}"
+            )
+        if self.init_multiview_ratio < 0 or not 0 < self.init_multiview_margin <= 1:
+            raise ValueError(
+                "OdometryConfig: init_multiview_ratio must be >= 0 and init_multiview_margin in"
+                f" (0, 1]; got {self.init_multiview_ratio}, {self.init_multiview_margin}"
             )
 
 

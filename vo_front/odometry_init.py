@@ -27,7 +27,21 @@ class FirstMap:
     inliers: np.ndarray  # this frame's tracks still in
     good: np.ndarray  # matches of the pair triangulated
     ray_angle: float  # median ray angle of the pair's inliers (deg)
-    fit_px: float  # median reprojection error over the window's frames
+    # reprojection error (px) of the pair's landmarks in the posed window frames, by (frame,
+    # track id)
+    errors: dict[tuple[int, int], float]
+
+    def fit_px(self, other: FirstMap) -> tuple[float, float]:
+        """Median reprojection error (px) of this map and of ``other`` over the observations
+        either has of its pair's landmarks, an observation a map lacks (a track it did not
+        triangulate, a frame it did not pose) counting as infinite: a wrong map that keeps
+        only the tracks that fit it is not favoured."""
+        keys = self.errors.keys() | other.errors.keys()
+        if not keys:
+            return float("inf"), float("inf")
+        mine = np.median([self.errors.get(k, np.inf) for k in keys])
+        theirs = np.median([other.errors.get(k, np.inf) for k in keys])
+        return float(mine), float(theirs)
 
 
 def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
@@ -117,8 +131,8 @@ class Initialisation:
         if cfg.init_multiview_ratio > 0:
             rival = self._best_rival(fmap, candidates, scale, pair, inliers, timings)
             if rival is not None:
-                name, rival_fit = rival[0], rival[1]
-                rel_from = f"{name} (window fit {rival_fit:.3f} px vs {fmap.fit_px:.3f} px)"
+                name, (fit, held) = rival[0], rival[1]
+                rel_from = f"{name} (window fit {fit:.3f} px vs {held:.3f} px)"
                 fmap = rival[2]
         inliers[:] = fmap.inliers
         self._landmarks = fmap.landmarks
@@ -260,19 +274,23 @@ class Initialisation:
                 timings["bundle_adjust"] = timings.get("bundle_adjust", 0.0) + 1e3 * (
                     time.perf_counter() - tic
                 )
-            fit = self._window_fit(poses, index, ids[inliers], nrm[inliers])
-            return FirstMap(rel, poses, self._landmarks, inliers, good, ray_angle, fit)
+            tracks = {int(t) for t in ref_ids[ia[good]]}
+            errors = self._window_errors(poses, index, ids[inliers], nrm[inliers], tracks)
+            return FirstMap(rel, poses, self._landmarks, inliers, good, ray_angle, errors)
         finally:
             self._landmarks = kept
 
-    def _window_fit(self, poses, index, ids, nrm) -> float:
-        """Median reprojection error (px) of the landmarks in every posed window frame."""
+    def _window_errors(self, poses, index, ids, nrm, tracks) -> dict[tuple[int, int], float]:
+        """Reprojection error (px) of the landmarks of ``tracks`` (ids) in each posed window
+        frame, by (frame, track id); inf behind the camera."""
         views = self._window_views()
         views[index] = (ids, nrm)
-        errors = []
+        errors = {}
         for f, T in poses.items():
             vid, vnrm = views[f]
-            has = [k for k, tid in enumerate(vid) if int(tid) in self._landmarks]
+            has = [
+                k for k, tid in enumerate(vid) if int(tid) in tracks and int(tid) in self._landmarks
+            ]
             if not has:
                 continue
             X = np.stack([self._landmarks[int(vid[k])] for k in has])
@@ -280,8 +298,9 @@ class Initialisation:
             p = X @ cTw[:3, :3].T + cTw[:3, 3]
             with np.errstate(divide="ignore", invalid="ignore"):
                 e = np.linalg.norm(p[:, :2] / p[:, 2:3] - vnrm[has], axis=1) * self.focal
-            errors.append(np.where(p[:, 2] > 0, e, np.inf))
-        return float(np.median(np.concatenate(errors))) if errors else float("inf")
+            e = np.where(p[:, 2] > 0, e, np.inf)
+            errors.update({(f, int(vid[k])): float(x) for k, x in zip(has, e, strict=True)})
+        return errors
 
     def _best_rival(self, first, candidates, scale, pair, inliers, timings):
         """A two-view pose that lost on the pair but fits the whole window better.
@@ -290,8 +309,10 @@ class Initialisation:
         degrees off fits the pair about as well as the truth. Every other candidate within
         ``init_multiview_ratio`` of the chosen pose's median Sampson error, and with its
         translation more than ``init_multiview_min_deg`` from the poses already tried, makes
-        its own map; the one whose window frames fit best replaces ``first`` where its median
-        reprojection error is lower. Returns ``(source, fit, map)`` or None.
+        its own map; one whose window frames fit its pair's landmarks clearly better
+        (:meth:`FirstMap.fit_px` below ``init_multiview_margin`` x the other's) replaces the
+        map to beat. Returns ``(source, (its fit,
+        the beaten map's fit), map)`` or None.
         """
         cfg = self.config
         chosen_cost = next((c.cost for c in candidates if c.pose is first.rel), None)
@@ -308,8 +329,10 @@ class Initialisation:
             rival = self._first_map(c.pose, scale, pair, inliers, timings, gate=False)
             if isinstance(rival, str):
                 continue
-            if rival.fit_px < (best[1] if best else first.fit_px):
-                best = (c.name, rival.fit_px, rival)
+            beat = best[2] if best else first
+            fit, held = rival.fit_px(beat)
+            if fit < cfg.init_multiview_margin * held:
+                best = (c.name, (fit, held), rival)
         return best
 
     def _init_reference(self, ids, inliers):
