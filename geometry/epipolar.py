@@ -303,16 +303,12 @@ def best_relative_pose(
     n1: np.ndarray,
     n2: np.ndarray,
     inlier_threshold: float,
-    starts: list[tuple[str, np.ndarray, np.ndarray]] = (),
-    rotation: np.ndarray | None = None,
-    directions: int = 200,
-    keep: int = 3,
     margin: float = 0.5,
-    incumbent: tuple[str, np.ndarray, np.ndarray] | None = None,
-    candidates: list[PoseCandidate] | None = None,
+    **starts,
 ) -> tuple[RelativePose, str]:
-    """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts
-    (:func:`relative_pose_candidates`, or the given ``candidates`` of it).
+    """``rel`` (from :func:`recover_pose`) or a better-scoring pose refined from other starts:
+    :func:`choose_relative_pose` of :func:`relative_pose_candidates` (``starts`` are its
+    keyword arguments: ``starts``, ``rotation``, ``directions``, ``keep``, ``incumbent``).
 
     At a small baseline the rotation and the translation direction trade off: RANSAC's
     model and its refinement can settle in a local minimum with the translation tens of
@@ -334,15 +330,25 @@ def best_relative_pose(
     Returns the pose and the start it came from: "ransac", a start's name, or "the
     rotation-only fit".
     """
-    if candidates is None:
-        candidates = relative_pose_candidates(
-            rel, n1, n2, inlier_threshold, starts, rotation, directions, keep, incumbent
-        )
+    candidates = relative_pose_candidates(rel, n1, n2, inlier_threshold, **starts)
+    incumbent = starts.get("incumbent")
+    return choose_relative_pose(rel, candidates, margin, incumbent[0] if incumbent else None)
+
+
+def choose_relative_pose(
+    rel: RelativePose,
+    candidates: list[PoseCandidate],
+    margin: float = 0.5,
+    incumbent: str | None = None,
+) -> tuple[RelativePose, str]:
+    """The choice of :func:`best_relative_pose` among ``candidates`` (of
+    :func:`relative_pose_candidates` for ``rel``): the better of "ransac" and the candidate
+    named ``incumbent``, replaced by another that scores below ``margin`` x its cost."""
     best, best_from = rel, "ransac"
     held_cost = np.inf
     rest = []
     for c in candidates:
-        if c.name == "ransac" or (incumbent is not None and c.name == incumbent[0]):
+        if c.name in ("ransac", incumbent):
             if c.cost < held_cost:
                 best, best_from, held_cost = c.pose, c.name, c.cost
         else:

@@ -224,8 +224,8 @@ class Initialisation:
         candidates = epipolar.relative_pose_candidates(
             rel, n1, n2, threshold, rotation=rotation, incumbent=previous
         )
-        rel, rel_from = epipolar.best_relative_pose(
-            rel, n1, n2, threshold, incumbent=previous, candidates=candidates
+        rel, rel_from = epipolar.choose_relative_pose(
+            rel, candidates, incumbent=previous[0] if previous else None
         )
         self._init_last = (ref_index, rel.R, rel.t, ids, n2)
         return rel, rel_from, candidates
