@@ -135,8 +135,25 @@ class Initialisation:
                 rel_from = f"{name} (window fit {fit:.3f} px vs {held:.3f} px)"
                 fmap = rival[2]
         inliers[:] = fmap.inliers
+        key, smsg = self._accept_first_map(fmap, pair, ref_nrm, inliers)
+        good, ray_angle = fmap.good, fmap.ray_angle
+        msg = (
+            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg,"
+            f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
+        )
+        if rel_from != "ransac":
+            msg += f"; two-view pose refined from {rel_from}"
+        self._reinit_note = ""
+        return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+
+    def _accept_first_map(self, fmap: FirstMap, pair, ref_nrm, inliers) -> tuple[int, str]:
+        """Make ``fmap`` the map: the window's frames take its poses, the reference, the
+        current frame and some frames between become keyframes, the smoother starts.
+        Returns the current frame's keyframe and the smoother's message."""
+        cfg = self.config
+        ref_index, ref_ids, _, _, _, _, index, ids, nrm = pair
         self._landmarks = fmap.landmarks
-        poses, good, ray_angle = fmap.poses, fmap.good, fmap.ray_angle
+        poses = fmap.poses
         kf0 = self._keyframes[self._init_kf]
         if kf0.frame != ref_index and kf0.frame in poses:
             # keep the window's first frame where it was (identity, or the pose before a loss)
@@ -180,14 +197,7 @@ class Initialisation:
             self._remember_window_views(poses)
         self._pending = []
         self._initialized = True
-        msg = (
-            f"initialised: {int(good.sum())} landmarks, median ray angle {ray_angle:.2f} deg,"
-            f" residual sigma {sigma_e:.2f} px vs {sigma_r:.2f} px rotation-only{scale_note}{smsg}"
-        )
-        if rel_from != "ransac":
-            msg += f"; two-view pose refined from {rel_from}"
-        self._reinit_note = ""
-        return self._result(self._keyframes[key].pose, inliers, True, "tracking", msg, timings)
+        return key, smsg
 
     def _remember_window_views(self, poses: dict[int, np.ndarray]) -> None:
         """The oldest posed view of each initialisation-window track without a landmark is its
