@@ -227,6 +227,19 @@ class Odometry(Initialisation):
         )
 
     # ------------------------------------------------------------------ tracking
+    def _reprojection_errors(self, world_T_camera, ids, nrm) -> tuple[np.ndarray, np.ndarray]:
+        """Which of the tracks ``ids`` have a landmark (mask), and those landmarks' distance
+        from ``nrm`` in the camera at ``world_T_camera`` (normalised units; inf behind it)."""
+        mapped = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
+        if not mapped.any():
+            return mapped, np.zeros(0)
+        X = np.stack([self._landmarks[int(i)] for i in ids[mapped]])
+        cTw = _inv(world_T_camera)
+        proj = X @ cTw[:3, :3].T + cTw[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - nrm[mapped], axis=1)
+        return mapped, np.where(proj[:, 2] > 0, err, np.inf)
+
     def _pnp(self, ids, nrm, guess) -> tuple[bool, np.ndarray, np.ndarray]:
         """PnP against the landmarks; returns (ok, world_T_camera, inlier mask over ids)."""
         cfg = self.config
@@ -399,15 +412,9 @@ class Odometry(Initialisation):
         ok = np.zeros(len(ids), bool)
         if not self._initialized or self._state == "lost" or not len(ids):
             return ok
-        cTw = _inv(self._last_pose)
-        mapped = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
-        if mapped.any():
-            X = np.stack([self._landmarks[int(i)] for i in ids[mapped]])
-            proj = X @ cTw[:3, :3].T + cTw[:3, 3]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - nrm[mapped], axis=1)
-            limit = self.config.outlier_threshold_px * self._k / self.focal
-            ok[mapped] = (proj[:, 2] > 0) & (err < limit)
+        mapped, err = self._reprojection_errors(self._last_pose, ids, nrm)
+        limit = self.config.outlier_threshold_px * self._k / self.focal
+        ok[mapped] = err < limit
         for js, err in self._first_view_errors(self._last_pose, ids, nrm, ~mapped):
             ok[js] = err <= self._first_view_limit_px
         return ok

@@ -298,18 +298,10 @@ class Initialisation:
         errors = {}
         for f, T in poses.items():
             vid, vnrm = views[f]
-            has = [
-                k for k, tid in enumerate(vid) if int(tid) in tracks and int(tid) in self._landmarks
-            ]
-            if not has:
-                continue
-            X = np.stack([self._landmarks[int(vid[k])] for k in has])
-            cTw = _inv(T)
-            p = X @ cTw[:3, :3].T + cTw[:3, 3]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                e = np.linalg.norm(p[:, :2] / p[:, 2:3] - vnrm[has], axis=1) * self.focal
-            e = np.where(p[:, 2] > 0, e, np.inf)
-            errors.update({(f, int(vid[k])): float(x) for k, x in zip(has, e, strict=True)})
+            sel = np.array([int(t) in tracks for t in vid], dtype=bool)
+            mapped, err = self._reprojection_errors(T, vid[sel], vnrm[sel])
+            for tid, e in zip(vid[sel][mapped], err, strict=True):
+                errors[(f, int(tid))] = float(e) * self.focal
         return errors
 
     def _best_rival(self, first, candidates, scale, pair, inliers, timings):
@@ -321,8 +313,7 @@ class Initialisation:
         translation more than ``init_multiview_min_deg`` from the poses already tried, makes
         its own map; one whose window frames fit its pair's landmarks clearly better
         (:meth:`FirstMap.fit_px` below ``init_multiview_margin`` x the other's) replaces the
-        map to beat. Returns ``(source, (its fit,
-        the beaten map's fit), map)`` or None.
+        map to beat. Returns ``(source, (its fit, the beaten map's fit), map)`` or None.
         """
         cfg = self.config
         chosen_cost = next((c.cost for c in candidates if c.pose is first.rel), None)
