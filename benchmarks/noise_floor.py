@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.noise_px > 0:
         p.error(f"--noise-px must be > 0, got {args.noise_px}")
     baseline = _baseline_rows(args.baseline)
+    commit = vo._git_commit()  # at the start, as vo.py: a commit made meanwhile is not these runs'
     from tracker.errors import TrackerError
     from vo_front.errors import VoFrontError
 
@@ -166,8 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"noise_px": args.noise_px, "noise_seed": args.noise_seed}
-        meta["commit"] = vo._git_commit()
+        meta = {"noise_px": args.noise_px, "noise_seed": args.noise_seed, "commit": commit}
         doc = {"meta": meta, "runs": rows, "summary": groups}
         args.json.write_text(json.dumps(doc, indent=2))
     return 0 if pairs else 1
