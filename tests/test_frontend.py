@@ -302,7 +302,7 @@ def test_anchored_tracking_is_one_tracker_call_per_frame_and_refills_on_anchors(
     sources = [src for src, _, _ in klt.calls]
     born = [k for k, r in enumerate(results) if r.tracks.is_new.any()]
     assert 2 in born and 1 not in born  # refilled at the early anchor, not on frame 1
-    assert set(born) <= {0} | set(sources)  # new tracks only start on anchor frames
+    assert set(born) <= {0} | set(sources)  # only on anchor frames (no border fallback here)
     assert sources[:3] == [0, 0, 2] and 6 in sources  # anchor age 4: frame 2, then frame 6
     # every live track is tracked from its position in the anchor frame
     assert np.isfinite(fe.table.anchor).all()
@@ -495,3 +495,65 @@ def test_outlier_rescue_keeps_wrong_matches_at_klt_positions(rescue):
         live = [i for i in jumped if i in handed]
         assert len(live) >= 0.8 * len(jumped)
         assert max(abs(handed[i][0] - p0[i][0] + 2.0 * k) for i in live) < 1.0
+
+
+def test_entering_keeps_points_the_flow_carries_in_from_their_edge():
+    from vo_front.redetect import entering
+
+    shape = (120, 160)
+    tracks = np.stack(np.meshgrid(np.arange(10, 160, 20), np.arange(10, 120, 20)), -1)
+    tracks = tracks.reshape(-1, 2).astype(np.float32)
+    left, right, top = [3.0, 60.0], [156.0, 60.0], [80.0, 2.0]
+    points = np.array([left, right, top], np.float32)
+    pan_left = np.tile([-2.0, 0.0], (len(tracks), 1))  # content enters at the right edge
+    np.testing.assert_array_equal(entering(points, tracks, pan_left, shape, 16.0), [0, 1, 0])
+    pan_down = np.tile([0.3, 3.0], (len(tracks), 1))  # enters at the top
+    np.testing.assert_array_equal(entering(points, tracks, pan_down, shape, 16.0), [0, 0, 1])
+    fast = np.tile([-20.0, 0.0], (len(tracks), 1))
+    assert not entering(points, tracks, fast, shape, 16.0).any()  # too fast: none
+    assert not entering(points, tracks[:5], pan_left[:5], shape, 16.0).any()  # too few tracks
+
+
+class _StandInTracker(KLTTracker):
+    """A learned-tracker stand-in: anchored, with the border fallback."""
+
+    name = "stand-in"
+    border_fallback = True
+
+
+@pytest.mark.parametrize("band", [32.0, None])
+def test_entry_births_start_tracks_where_content_comes_into_view(band):
+    """Between anchors, new tracks start at the edge the pan brings new content in from, and
+    KLT moves them until the next anchor (FrontendConfig.entry_band); without it new tracks
+    start only on anchor frames."""
+    world = _world(8)
+    cfg = FrontendConfig(
+        entry_band=band, anchor_max_age=8, redetect=RedetectConfig(target_tracks=150)
+    )
+    fe = Frontend(CAM, cfg, tracker=_StandInTracker(), odometry=RecordingOdometry())
+    frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(10)]
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    births = {}  # id -> (frame, first position)
+    for k, r in enumerate(results):
+        for i, p in zip(
+            r.tracks.ids[r.tracks.is_new], r.tracks.pixels[r.tracks.is_new], strict=True
+        ):
+            births[int(i)] = (k, p)
+    between = {i: b for i, b in births.items() if 0 < b[0] < 7}
+    if band is None:
+        assert not between  # the first anchor after frame 0 is frame 7
+        return
+    assert len({k for k, _ in between.values()}) >= 3
+    starts = np.array([p for _, p in between.values()])
+    assert (starts[:, 0] > CAM.width - 1 - band).all()  # at the right edge, where the pan enters
+    last = results[6].tracks
+    steps = [
+        (p - between[int(i)][1]) / (6 - between[int(i)][0])
+        for i, p in zip(last.ids, last.pixels, strict=True)
+        if int(i) in between and between[int(i)][0] < 6
+    ]
+    assert len(steps) >= 0.8 * sum(k < 6 for k, _ in between.values())
+    np.testing.assert_allclose(np.median(steps, axis=0), [-2.0, 0.0], atol=0.1)  # KLT moved them
+    # the anchor at frame 7 gave every track born until then an anchor position
+    before = np.array([births[int(i)][0] <= 7 for i in fe.table.ids])
+    assert np.isfinite(fe.table.anchor[before]).all()

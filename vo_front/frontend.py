@@ -9,7 +9,8 @@ One call of `Frontend.process` per frame::
           -> end rejected tracks      (occluded / low confidence / fb failed / left image)
           -> end flow outliers        (opt-in: a step unlike its neighbours', a wrong match)
           -> re-detection             (tracker.detect where tracks were lost; anchored:
-                                       only on the frame that becomes the next anchor)
+                                       on the frame that becomes the next anchor, and
+                                       between anchors where content enters at the edge)
           -> undistort -> Odometry.update (essential matrix RANSAC, triangulation, smoother)
           -> outlier rescue           (opt-in, learned tracker: rejected tracks moved by KLT
                                        instead, kept where that agrees with the pose)
@@ -18,15 +19,18 @@ One call of `Frontend.process` per frame::
 
 Anchored tracking (the default for the learned tracker, off for KLT): tracks are moved
 from an *anchor* frame straight into the current frame, not chained frame to frame, so
-the tracker's per-step error does not accumulate. Every live track has a position in the
-anchor frame, so one tracker call per frame moves them all: new tracks are detected only
-on the frame that becomes the next anchor (every ``anchor_max_age`` frames, or sooner
-when fewer than ``anchor_min_share`` of the anchor's tracks are left). Until then
-the tracks that end are not replaced. The earlier policy (new tracks every frame, chained
-from the previous frame until the next anchor) needed a second tracker call per frame
-(1.88 calls, 192 vs 130 ms CPU per frame at 640x480, interleaved A/B) and its tracks were
-less accurate against exact ground truth (rendered handheld, seed 1: 4.1 % vs 3.5 % of
-the tracks > 2 px off; mean track length 39.2 vs 41.6 frames). KLT is better chained.
+the tracker's per-step error does not accumulate. The tracks have positions in the anchor
+frame, so one tracker call per frame moves them all: new tracks are detected on the frame
+that becomes the next anchor (every ``anchor_max_age`` frames, or sooner when fewer than
+``anchor_min_share`` of the anchor's tracks are left). Until then the tracks that end are
+not replaced, except at the image edge where the flow brings new content into view:
+tracks born there (``entry_band``) are moved by KLT until the next anchor, so that they
+start when their region appears, as KLT's do. The earlier policy (new tracks everywhere on
+every frame, chained from the previous frame until the next anchor) needed a second
+tracker call per frame (1.88 calls, 192 vs 130 ms CPU per frame at 640x480, interleaved
+A/B) and its tracks were less accurate against exact ground truth (rendered handheld, seed
+1: 4.1 % vs 3.5 % of the tracks > 2 px off; mean track length 39.2 vs 41.6 frames). KLT
+is better chained.
 
 New tracks are detected before the odometry step so that their first observation
 (this frame) reaches the odometry; the regions freed by this frame's outliers are
@@ -51,7 +55,7 @@ import numpy as np
 from geometry.camera import Camera
 from tracker.base import Tracker, TrackStatus, edge_distance
 from vo_front.errors import VoFrontError
-from vo_front.redetect import RedetectConfig, redetect
+from vo_front.redetect import RedetectConfig, entering, redetect
 from vo_front.tracks import EndedTracks, EndReason, TrackTable
 
 __all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
@@ -132,6 +136,15 @@ class FrontendConfig:
     # tuning seed 1: 251 outlier ends -> 88, KLT 78) but costs ATE on fast motion (validation
     # fast median 0.31 -> 0.50 % of the path), so it is off (docs/vo_changes.md)
     outlier_rescue: bool = False
+    # entry births, for anchored tracking with the border fallback: between anchors, new
+    # tracks start within entry_band px of the image edge where their neighbours' flow
+    # carries them into the image at less than entry_max_flow px a frame, and KLT moves them
+    # from the previous frame until the next anchor. Without them new tracks start only on
+    # anchor frames, up to anchor_max_age frames after their region came into view, which
+    # cut the slow-motion tracks short (rendered handheld tuning seed 1: 41.0 frames, KLT's
+    # 43.9; docs/vo_changes.md). Fast flow gets none: it broke fast tuning seeds. None = off
+    entry_band: float | None = 32.0
+    entry_max_flow: float = 16.0
 
 
 @dataclass
@@ -243,7 +256,7 @@ class Frontend:
             from tracker.klt import KLTTracker
 
             self._border_klt = KLTTracker()
-        self._klt_ids = np.zeros(0, np.int64)  # tracks KLT moves until the next anchor (rescued)
+        self._klt_ids = np.zeros(0, np.int64)  # KLT moves these until the next anchor
         self._index = 0
         self._last_timestamp: float | None = None
 
@@ -332,6 +345,8 @@ class Frontend:
             found = redetect(self.tracker, feats, self.table.points, self.config.redetect)
             if len(found):
                 self.table.add(found.points)
+        elif not textureless and self.anchored and self._border_klt is not None:
+            self._entry_births(feats)
         timings["redetect"] = _ms(t)
 
         t = time.perf_counter()
@@ -480,6 +495,28 @@ class Frontend:
         self._klt_ids = np.union1d(self._klt_ids, table.ids[kept])
         return kept, nrm[ok]
 
+    def _entry_births(self, feats) -> None:
+        """New tracks where the flow brings new content in at the edge (FrontendConfig.
+        entry_band); KLT moves them until the next anchor gives them an anchor position."""
+        band = self.config.entry_band
+        table = self.table
+        if band is None:
+            return
+        found = redetect(self.tracker, feats, table.points, self.config.redetect, edge_band=band)
+        if not len(found):
+            return
+        moved = ~table.is_new & (table.age >= 2)
+        shape = (self.camera.height, self.camera.width)
+        keep = entering(
+            found.points,
+            table.points[moved],
+            table.velocity[moved],
+            shape,
+            self.config.entry_max_flow,
+        )
+        if keep.any():
+            self._klt_ids = np.union1d(self._klt_ids, table.add(found.points[keep]))
+
     def _predicted(self) -> np.ndarray:
         """Constant-velocity positions of the live tracks in the next frame; a new track
         (no step yet) moves by the median step of the others, NaN when there are none."""
@@ -495,7 +532,8 @@ class Frontend:
         return (
             self._anchor is None
             or self._anchor_age + 1 >= self.config.anchor_max_age
-            or len(self.table) < self.config.anchor_min_share * max(self._anchor_tracks, 1)
+            or np.isfinite(self.table.anchor[:, 0]).sum()
+            < self.config.anchor_min_share * max(self._anchor_tracks, 1)
         )
 
     def _end_rejected(

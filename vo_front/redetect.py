@@ -17,7 +17,7 @@ import numpy as np
 
 from tracker.base import Detections, Tracker
 
-__all__ = ["RedetectConfig", "detection_mask", "redetect", "spread_select"]
+__all__ = ["RedetectConfig", "detection_mask", "entering", "redetect", "spread_select"]
 
 
 @dataclass
@@ -104,16 +104,53 @@ def spread_select(
     return np.flatnonzero(taken)
 
 
+def entering(
+    points: np.ndarray,
+    track_points: np.ndarray,
+    track_velocity: np.ndarray,
+    shape: tuple[int, int],
+    max_flow: float,
+    neighbours: int = 8,
+    min_inward: float = 0.5,
+) -> np.ndarray:
+    """Mask of the ``points`` that the flow carries into the image from their nearest edge.
+
+    A point's flow is the median velocity (px / frame) of its ``neighbours`` nearest tracks;
+    it enters when that flow points inward by more than ``min_inward`` px and is slower than
+    ``max_flow`` px a frame. With fewer tracks than ``neighbours`` nothing enters.
+    """
+    points = np.asarray(points, np.float32).reshape(-1, 2)
+    track_points = np.asarray(track_points, np.float32).reshape(-1, 2)
+    if len(points) == 0 or len(track_points) < neighbours:
+        return np.zeros(len(points), bool)
+    h, w = shape
+    x, y = points[:, 0], points[:, 1]
+    gap = np.stack([x, w - 1 - x, y, h - 1 - y], 1)  # to the left, right, top, bottom edge
+    inward = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], np.float32)[gap.argmin(1)]
+    dist = np.linalg.norm(points[:, None] - track_points[None], axis=2)
+    nearest = np.argpartition(dist, neighbours - 1, axis=1)[:, :neighbours]
+    flow = np.median(np.asarray(track_velocity, np.float32)[nearest], axis=1)
+    return ((flow * inward).sum(1) > min_inward) & (np.linalg.norm(flow, axis=1) < max_flow)
+
+
 def redetect(
-    tracker: Tracker, features, live_points: np.ndarray, config: RedetectConfig
+    tracker: Tracker,
+    features,
+    live_points: np.ndarray,
+    config: RedetectConfig,
+    edge_band: float | None = None,
 ) -> Detections:
-    """New keypoints to bring the live tracks up to ``config.target_tracks`` (may be empty)."""
+    """New keypoints to bring the live tracks up to ``config.target_tracks`` (may be empty);
+    with ``edge_band``, only within that many px of the image edge."""
     live_points = np.asarray(live_points, np.float32).reshape(-1, 2)
     want = config.target_tracks - len(live_points)
     if want <= 0 or len(live_points) >= config.redetect_below * config.target_tracks:
         return Detections.empty()
     shape = tuple(features.shape)
     mask = detection_mask(shape, live_points, config.min_distance, config.border)
+    if edge_band is not None:
+        e = int(edge_band)
+        mask[e : shape[0] - e, e : shape[1] - e] = 0
     if not mask.any():
         return Detections.empty()
     ask = max(want * config.oversample, want)
