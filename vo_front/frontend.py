@@ -65,15 +65,8 @@ __all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
 # geometry already rejects the tracks it would catch. Measured on rendered sequences (seed
 # 1, not the benchmark's): +39 ms CPU per frame at 640x480, surviving tracks no more
 # accurate (illumination: 7.7 % > 2 px either way), ATE 0.0182 vs 0.0166 (illumination),
-# and 1 lost frame on the fast sequence (none without it). The photometric polish may move
-# a prediction up to 6 px instead of the tracker's 3 px (which keeps the most pair-benchmark
-# points within 6 px): on video it pulls back predictions 3-6 px off, and about half of the
-# learned tracks that ended as geometric outliers came within 1 px of the truth with it
-# (rendered handheld tuning seed 1). 22 fast tuning runs, geometric-mean ATE against no
-# entry births and 3 px: 0.58x with both, 0.96x with the entry births alone (vo_changes.md).
-TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "transformer": {"fb_check": False, "refine": {"max_shift": 6.0}}
-}
+# and 1 lost frame on the fast sequence (none without it).
+TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {"transformer": {"fb_check": False}}
 
 
 def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -149,8 +142,7 @@ class FrontendConfig:
     # from the previous frame until the next anchor. Without them new tracks start only on
     # anchor frames, up to anchor_max_age frames after their region came into view, which
     # cut the slow-motion tracks short (rendered handheld tuning seed 1: 41.0 frames, KLT's
-    # 43.9; 45.8 with them; docs/vo_changes.md). Not in fast flow: there they cost ATE on
-    # the fast tuning seeds (22 runs, geometric mean 1.36x; 0.96x with the limit). None = off
+    # 43.9; docs/vo_changes.md). Fast flow gets none: it broke fast tuning seeds. None = off
     entry_band: float | None = 32.0
     entry_max_flow: float = 16.0
 
