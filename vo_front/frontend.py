@@ -101,9 +101,9 @@ class FrontendConfig:
     max_history: int = 32  # positions kept per track (for tails / velocity)
     # Anchored tracking: track from an anchor frame straight into the current one instead of
     # chaining frame to frame, so per-step errors do not accumulate. None = on for every
-    # tracker but KLT. A new anchor, the only frame where new tracks are detected, is taken
-    # every anchor_max_age frames, or when fewer than anchor_min_share of the tracks alive at
-    # the anchor are left.
+    # tracker but KLT. A new anchor, where new tracks are detected (and, between anchors,
+    # only the entry births below), is taken every anchor_max_age frames, or when fewer
+    # than anchor_min_share of the tracks with an anchor position are left.
     anchored: bool | None = None
     anchor_max_age: int = 20
     anchor_min_share: float = 0.8
@@ -142,7 +142,8 @@ class FrontendConfig:
     # from the previous frame until the next anchor. Without them new tracks start only on
     # anchor frames, up to anchor_max_age frames after their region came into view, which
     # cut the slow-motion tracks short (rendered handheld tuning seed 1: 41.0 frames, KLT's
-    # 43.9; docs/vo_changes.md). Fast flow gets none: it broke fast tuning seeds. None = off
+    # 43.9; 45.8 with them; docs/vo_changes.md). Not in fast flow: there they cost ATE on
+    # the fast tuning seeds (22 runs, geometric mean 1.36x; 0.96x with the limit). None = off
     entry_band: float | None = 32.0
     entry_max_flow: float = 16.0
 
