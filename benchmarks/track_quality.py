@@ -159,7 +159,7 @@ def table(name: str, summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import border_band_arg
+    from vo_front.cli import band_arg
     from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=3, help="score the live tracks every N frames")
     p.add_argument(
         "--border-band",
-        type=border_band_arg,
+        type=band_arg,
         default=FrontendConfig.border_band,
         help="FrontendConfig.border_band in px, or 'off' (default: the front-end's)",
     )

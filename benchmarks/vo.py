@@ -208,7 +208,7 @@ def _git_commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import border_band_arg
+    from vo_front.cli import band_arg
     from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--border-band",
-        type=border_band_arg,
+        type=band_arg,
         default=FrontendConfig.border_band,
         metavar="PX|off",
         help="front-end border fallback of the learned tracker (vo-front --border-band; "

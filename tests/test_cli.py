@@ -239,3 +239,17 @@ def test_border_band_option_reaches_the_frontend(sequence, tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args([str(sequence), "--border-band", "-2"])
     assert "'off'" in capsys.readouterr().err
+
+
+def test_entry_band_option_reaches_the_frontend(sequence, tmp_path):
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
+    for name, flags, expected in (
+        ("default", [], 32.0),
+        ("off", ["--entry-band", "off"], None),
+        ("16", ["--entry-band", "16"], 16.0),
+        ("no-fallback", ["--border-band", "off"], None),  # entry births need the border KLT
+        ("klt", ["--tracker", "klt"], None),  # chained: new tracks on every frame anyway
+    ):
+        out = tmp_path / name
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
+        assert json.loads((out / "metrics.json").read_text())["entry_band"] == expected, name

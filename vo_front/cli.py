@@ -2,7 +2,7 @@
 
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
              [--motion-prior] [--outlier-rescue]
-             [--flow-outlier-px PX] [--border-band PX|off]
+             [--flow-outlier-px PX] [--border-band PX|off] [--entry-band PX|off]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -76,8 +76,8 @@ def _positive(text: str) -> float:
     return value
 
 
-def border_band_arg(text: str) -> float | None:
-    """``--border-band``: a width in px (>= 0), or ``off`` (None)."""
+def band_arg(text: str) -> float | None:
+    """``--border-band`` / ``--entry-band``: a width in px (>= 0), or ``off`` (None)."""
     if text.strip().lower() in ("off", "none"):
         return None
     try:
@@ -138,11 +138,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--border-band",
-        type=border_band_arg,
+        type=band_arg,
         default=FrontendConfig.border_band,
         metavar="PX|off",
         help="learned tracker: tracks within PX of the image edge are moved by KLT (default "
         f"{FrontendConfig.border_band:g}; off = never; see FrontendConfig.border_band)",
+    )
+    p.add_argument(
+        "--entry-band",
+        type=band_arg,
+        default=FrontendConfig.entry_band,
+        metavar="PX|off",
+        help="learned tracker, anchored: between anchors, new tracks start within PX of the "
+        f"edge where the flow brings content into view (default {FrontendConfig.entry_band:g};"
+        " off = only on anchor frames; see FrontendConfig.entry_band)",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
@@ -268,6 +277,7 @@ def run(args: argparse.Namespace) -> dict:
         outlier_rescue=args.outlier_rescue,
         flow_outlier_px=args.flow_outlier_px,
         border_band=args.border_band,
+        entry_band=args.entry_band,
     )
     frontend = Frontend(seq.camera, config)
 
@@ -282,6 +292,7 @@ def run(args: argparse.Namespace) -> dict:
             "outlier_rescue": frontend.config.outlier_rescue and frontend.border_fallback,
             "flow_outlier_px": args.flow_outlier_px,
             "border_band": args.border_band if frontend.border_fallback else None,
+            "entry_band": args.entry_band if frontend.entry_births else None,
             "sequence_frames": len(seq),
         },
     )

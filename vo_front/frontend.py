@@ -267,6 +267,11 @@ class Frontend:
         return self._border_klt is not None
 
     @property
+    def entry_births(self) -> bool:
+        """Whether new tracks start between anchors where content enters (entry_band)."""
+        return self.anchored and self._border_klt is not None and self.config.entry_band is not None
+
+    @property
     def frame_index(self) -> int:
         """Index the next processed frame will get."""
         return self._index
@@ -346,7 +351,7 @@ class Frontend:
             found = redetect(self.tracker, feats, self.table.points, self.config.redetect)
             if len(found):
                 self.table.add(found.points)
-        elif not textureless and self.anchored and self._border_klt is not None:
+        elif not textureless and self.entry_births:
             self._entry_births(feats)
         timings["redetect"] = _ms(t)
 
@@ -499,10 +504,7 @@ class Frontend:
     def _entry_births(self, feats) -> None:
         """New tracks where the flow brings new content in at the edge (FrontendConfig.
         entry_band); KLT moves them until the next anchor gives them an anchor position."""
-        band = self.config.entry_band
-        table = self.table
-        if band is None:
-            return
+        table, band = self.table, self.config.entry_band
         found = redetect(self.tracker, feats, table.points, self.config.redetect, edge_band=band)
         if not len(found):
             return
