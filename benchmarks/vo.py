@@ -191,6 +191,8 @@ def _frontend_meta() -> dict:
         "anchor_max_age": c.anchor_max_age,
         "anchor_min_share": c.anchor_min_share,
         "target_tracks": c.redetect.target_tracks,
+        "entry_band": c.entry_band,
+        "entry_max_flow": c.entry_max_flow,
     }
 
 
