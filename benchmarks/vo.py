@@ -3,7 +3,7 @@
     python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
                             [--seed 0[,4,5 ...]] [--motion-prior] [--outlier-rescue]
-                            [--border-band PX|off]
+                            [--border-band PX|off] [--no-velocity-start]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -72,6 +72,7 @@ def run_one(
     motion_prior: bool = False,
     border_band: float | str | None = "default",
     outlier_rescue: bool = False,
+    velocity_start: bool = True,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -81,6 +82,7 @@ def run_one(
         + ["--tracking", tracking]
         + (["--motion-prior"] if motion_prior else [])
         + (["--outlier-rescue"] if outlier_rescue else [])
+        + ([] if velocity_start else ["--no-velocity-start"])
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
         + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
@@ -193,6 +195,7 @@ def _frontend_meta() -> dict:
         "target_tracks": c.redetect.target_tracks,
         "entry_band": c.entry_band,
         "entry_max_flow": c.entry_max_flow,
+        "velocity_start": c.velocity_start,
     }
 
 
@@ -236,6 +239,12 @@ def main(argv: list[str] | None = None) -> int:
         "--outlier-rescue",
         action="store_true",
         help="front-end outlier rescue (vo-front --outlier-rescue; default off)",
+    )
+    p.add_argument(
+        "--no-velocity-start",
+        dest="velocity_start",
+        action="store_false",
+        help="front-end without the velocity start (vo-front --no-velocity-start)",
     )
     p.add_argument(
         "--flow-outlier-px",
@@ -294,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.motion_prior,
                     args.border_band,
                     args.outlier_rescue,
+                    velocity_start=args.velocity_start,
                 )
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
@@ -325,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
             "flow_outlier_px": args.flow_outlier_px,
             "motion_prior": args.motion_prior,
             "outlier_rescue": args.outlier_rescue,
+            "velocity_start": args.velocity_start,
             "border_band": args.border_band,
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -253,3 +253,15 @@ def test_entry_band_option_reaches_the_frontend(sequence, tmp_path):
         out = tmp_path / name
         assert cli.main(args + ["--out", str(out)] + flags) == 0
         assert json.loads((out / "metrics.json").read_text())["entry_band"] == expected, name
+
+
+def test_velocity_start_option_reaches_the_frontend(sequence, tmp_path):
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
+    for name, flags, expected in (
+        ("default", [], True),
+        ("off", ["--no-velocity-start"], False),
+        ("klt", ["--tracker", "klt"], False),  # chained, and no photometric polish
+    ):
+        out = tmp_path / name
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
+        assert json.loads((out / "metrics.json").read_text())["velocity_start"] is expected, name

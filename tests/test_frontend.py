@@ -10,7 +10,8 @@ import pytest
 
 from geometry.camera import PinholeCamera
 from tracker.base import TrackStatus
-from tracker.klt import KLTTracker
+from tracker.klt import KLTConfig, KLTTracker
+from tracker.refine import RefineConfig
 from vo_front.errors import VoFrontError
 from vo_front.frontend import Frontend, FrontendConfig
 from vo_front.redetect import RedetectConfig
@@ -557,3 +558,55 @@ def test_entry_births_start_tracks_where_content_comes_into_view(band):
     # the anchor at frame 7 gave every track born until then an anchor position
     before = np.array([births[int(i)][0] <= 7 for i in fe.table.ids])
     assert np.isfinite(fe.table.anchor[before]).all()
+
+
+@dataclass
+class _PolishedConfig(KLTConfig):
+    """A learned tracker's polish settings on a KLT config (what the velocity start needs)."""
+
+    photometric_refine: bool = True
+    refine: RefineConfig = field(default_factory=RefineConfig)
+
+
+class _MismatchingTracker(KLTTracker):
+    """A learned-tracker stand-in (anchored, polished) whose points anchored at x in [60, 100)
+    are matched 5 px to the right from its third call on: a wrong match beyond the polish."""
+
+    name = "mismatching"
+
+    def __init__(self) -> None:
+        super().__init__(_PolishedConfig())
+        self.calls = 0
+
+    def track(self, prev, points, cur, predicted=None):
+        out = super().track(prev, points, cur, predicted)
+        self.calls += 1
+        if self.calls >= 2:
+            out.points[(points[:, 0] >= 60) & (points[:, 0] < 100), 0] += 5.0
+        return out
+
+
+@pytest.mark.parametrize("velocity_start", [True, False])
+def test_velocity_start_mends_wrong_matches_the_polish_cannot_reach(velocity_start):
+    """The polish from each track's constant-velocity position finds the true match where the
+    tracker's is a few px off, and the better-correlating one is kept
+    (FrontendConfig.velocity_start); without it the wrong matches stand."""
+    world = _world(9)
+    cfg = FrontendConfig(velocity_start=velocity_start, redetect=RedetectConfig(target_tracks=150))
+    fe = Frontend(CAM, cfg, tracker=_MismatchingTracker(), odometry=RecordingOdometry())
+    assert fe.anchored and fe.velocity_start == velocity_start
+    frames = [world[40:160, 40 + 2 * k : 200 + 2 * k].copy() for k in range(4)]
+    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
+    p0 = dict(zip(results[0].tracks.ids.tolist(), results[0].tracks.pixels, strict=True))
+    mismatched = [i for i, p in p0.items() if 60 <= p[0] < 100]
+    assert len(mismatched) >= 20
+    for k in (2, 3):  # the pan moves every point 2 px to the left per frame
+        pos = dict(zip(results[k].tracks.ids.tolist(), results[k].tracks.pixels, strict=True))
+        live = [i for i in mismatched if i in pos]
+        assert len(live) >= 0.8 * len(mismatched)
+        err = np.array([pos[i][0] - p0[i][0] + 2.0 * k for i in live])
+        if velocity_start:
+            assert np.mean(np.abs(err) < 0.3) >= 0.9, k
+        else:
+            np.testing.assert_allclose(err, 5.0, atol=0.3)
+    assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker()).velocity_start  # chained

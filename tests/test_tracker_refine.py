@@ -3,7 +3,13 @@
 import cv2
 import numpy as np
 
-from tracker.refine import RefineConfig, brightness_map, refine_affine, refine_positions
+from tracker.refine import (
+    RefineConfig,
+    affine_match_score,
+    brightness_map,
+    refine_affine,
+    refine_positions,
+)
 
 
 def _textured_pair(shift=(3.3, -2.7), size=(160, 200)):
@@ -108,3 +114,19 @@ def test_affine_step_keeps_the_prediction_where_there_is_no_texture():
     np.testing.assert_array_equal(refined, predicted)
     out, ok = refine_affine(flat, np.zeros((0, 2)), flat, np.zeros((0, 2)), 21)
     assert out.shape == (0, 2) and ok.shape == (0,)
+
+
+def test_affine_match_score_prefers_the_true_match_of_a_rotated_and_scaled_patch():
+    image1, image2, m = _rotated_scaled_pair()
+    rng = np.random.default_rng(5)
+    points = rng.uniform(60, 180, (100, 2)).astype(np.float32)
+    truth = points @ m[:, :2].T + m[:, 2]
+    near = truth + rng.uniform(-0.8, 0.8, truth.shape).astype(np.float32)
+    wrong = truth + np.float32([3.0, -2.0])  # a match a few px off: scored where it is
+    at_truth = affine_match_score(image1, points, image2, near, 21)
+    at_wrong = affine_match_score(image1, points, image2, wrong, 21)
+    assert np.median(at_truth) > 0.97  # the warp undoes the rotation and scale
+    assert (at_truth > at_wrong).mean() > 0.9
+    flat = np.full((100, 100), 128, np.uint8)
+    np.testing.assert_array_equal(affine_match_score(flat, points[:2], flat, points[:2], 21), -1)
+    assert affine_match_score(flat, np.zeros((0, 2)), flat, np.zeros((0, 2)), 21).shape == (0,)

@@ -159,11 +159,62 @@ def refine_affine(
     (float32) and a mask of the points that converged to a well-conditioned, moderate warp
     (the others keep their prediction).
     """
+    fit = _affine_fit(image1, points1, image2, predicted, window, iterations)
+    return fit.centres, fit.ok
+
+
+def affine_match_score(
+    image1: np.ndarray,
+    points1: np.ndarray,
+    image2: np.ndarray,
+    points2: np.ndarray,
+    window: int,
+    iterations: int = 10,
+) -> np.ndarray:
+    """How well each ``points2`` in ``image2`` matches its ``points1`` in ``image1``: the
+    Gaussian-weighted normalised cross-correlation (-1..1) of the ``window`` patch and
+    ``image2`` under the affine warp centred on ``points2`` that fits best (the 2x2 part
+    fitted as in `refine_affine`, the centre held); -1 where that fit fails. Unlike a square
+    patch's correlation it is not lowered by the rotation, scale or shear a patch undergoes
+    across many frames, and unlike a full fit it scores ``points2`` itself, not where a
+    fit from it would end."""
+    fit = _affine_fit(
+        image1, points1, image2, points2, window, iterations, with_warped=True, fix_translation=True
+    )
+    if len(fit.centres) == 0:
+        return np.zeros(0)
+    x = fit.template - (fit.template * fit.weight).sum(-1, keepdims=True)
+    y = fit.warped - (fit.warped * fit.weight).sum(-1, keepdims=True)
+    den = np.sqrt((fit.weight * x * x).sum(-1) * (fit.weight * y * y).sum(-1))
+    ncc = (fit.weight * x * y).sum(-1) / np.maximum(den, 1e-12)
+    return np.where(fit.ok & (den > 0), ncc, -1.0)
+
+
+@dataclass
+class _AffineFit:
+    centres: np.ndarray  # (N, 2) float32: refined where ok, else the start
+    ok: np.ndarray  # (N,) converged to a well-conditioned, moderate warp
+    template: np.ndarray  # (N, M) image 1's patch
+    warped: np.ndarray | None  # (N, M) image 2 under the final warp (zero where not ok)
+    weight: np.ndarray  # (1, M) Gaussian weights, summing to 1
+
+
+def _affine_fit(
+    image1: np.ndarray,
+    points1: np.ndarray,
+    image2: np.ndarray,
+    predicted: np.ndarray,
+    window: int,
+    iterations: int,
+    with_warped: bool = False,
+    fix_translation: bool = False,
+) -> _AffineFit:
     p1 = np.asarray(points1, np.float32).reshape(-1, 2)
     p2 = np.array(predicted, np.float32, copy=True).reshape(-1, 2)
     n = len(p1)
     if n == 0:
-        return p2, np.zeros(0, bool)
+        empty = np.zeros((0, int(window) ** 2), np.float32)
+        return _AffineFit(p2, np.zeros(0, bool), empty, empty, np.ones((1, 1), np.float32))
     img1 = image1.astype(np.float32)
     r = (int(window) - 1) / 2.0
     g = np.linspace(-r, r, int(window), dtype=np.float32)
@@ -182,7 +233,11 @@ def refine_affine(
     hessian = sd_w @ sd.transpose(0, 2, 1)
     ok = np.linalg.eigvalsh(hessian[:, 4:, 4:])[:, 0] > 1e-2  # textured (translation block)
     hessian[~ok] = np.eye(6)
-    h_inv = np.linalg.inv(hessian)
+    if fix_translation:  # solve for the 2x2 part only: the translation increment stays 0
+        h_inv = np.zeros_like(hessian)
+        h_inv[:, :4, :4] = np.linalg.inv(hessian[:, :4, :4])
+    else:
+        h_inv = np.linalg.inv(hessian)
 
     img2 = image2.astype(np.float32)
     a = np.tile(np.eye(2, dtype=np.float32), (n, 1, 1))  # image2 point = a @ offset + t
@@ -192,17 +247,15 @@ def refine_affine(
     moving_sd_w, moving_h_inv, moving_template = sd_w, h_inv, template
     for _ in range(iterations):
         aa, tt = a[act], t[act]
-        at2 = np.empty((len(act), ox.shape[1], 2), np.float32)
-        at2[..., 0] = aa[:, 0, :1] * ox + aa[:, 0, 1:] * oy + tt[:, :1]
-        at2[..., 1] = aa[:, 1, :1] * ox + aa[:, 1, 1:] * oy + tt[:, 1:]
-        err = _sample(img2, at2) - moving_template
+        err = _sample(img2, _warp_grid(aa, tt, ox, oy)) - moving_template
         dp = (moving_h_inv @ (moving_sd_w @ err[..., None]))[..., 0]
         # compose with the inverse of the increment: a <- a B^-1, t <- t - a B^-1 b
         b00, b01, b10, b11 = 1 + dp[:, 0], dp[:, 1], dp[:, 2], 1 + dp[:, 3]
         b_inv = np.stack([[b11, -b01], [-b10, b00]]).transpose(2, 0, 1)
         aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
         a[act], t[act] = aa, tt - (aa @ dp[:, 4:, None])[..., 0]
-        step[act] = np.linalg.norm(dp[:, 4:], axis=1)
+        # px moved by the centre, or (translation fixed) by the patch's rim
+        step[act] = np.linalg.norm(dp[:, :4] * r if fix_translation else dp[:, 4:], axis=1)
         moving = step[act] >= 0.01
         if not moving.all():  # copy the per-point arrays only when the set shrinks
             act = act[moving]
@@ -214,4 +267,17 @@ def refine_affine(
     ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
     ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
     p2[ok] = t[ok]
-    return p2, ok
+    warped = None
+    if with_warped:
+        warped = np.zeros_like(template)
+        if ok.any():
+            warped[ok] = _sample(img2, _warp_grid(a[ok], t[ok], ox, oy))
+    return _AffineFit(p2, ok, template, warped, weight)
+
+
+def _warp_grid(a: np.ndarray, t: np.ndarray, ox: np.ndarray, oy: np.ndarray) -> np.ndarray:
+    """(N, M, 2) image-2 coordinates of the template offsets (ox, oy) under x -> a x + t."""
+    grid = np.empty((len(a), ox.shape[1], 2), np.float32)
+    grid[..., 0] = a[:, 0, :1] * ox + a[:, 0, 1:] * oy + t[:, :1]
+    grid[..., 1] = a[:, 1, :1] * ox + a[:, 1, 1:] * oy + t[:, 1:]
+    return grid

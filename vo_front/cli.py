@@ -3,6 +3,7 @@
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
              [--motion-prior] [--outlier-rescue]
              [--flow-outlier-px PX] [--border-band PX|off] [--entry-band PX|off]
+             [--no-velocity-start]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -153,6 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
         f"edge where the flow brings content into view (default {FrontendConfig.entry_band:g};"
         " off = only on anchor frames; see FrontendConfig.entry_band)",
     )
+    p.add_argument(
+        "--no-velocity-start",
+        dest="velocity_start",
+        action="store_false",
+        help="learned tracker, anchored: do not also polish each track from its "
+        "constant-velocity position (see FrontendConfig.velocity_start)",
+    )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
     p.add_argument(
@@ -278,6 +286,7 @@ def run(args: argparse.Namespace) -> dict:
         flow_outlier_px=args.flow_outlier_px,
         border_band=args.border_band,
         entry_band=args.entry_band,
+        velocity_start=args.velocity_start,
     )
     frontend = Frontend(seq.camera, config)
 
@@ -293,6 +302,7 @@ def run(args: argparse.Namespace) -> dict:
             "flow_outlier_px": args.flow_outlier_px,
             "border_band": args.border_band if frontend.border_fallback else None,
             "entry_band": args.entry_band if frontend.entry_births else None,
+            "velocity_start": frontend.velocity_start,
             "sequence_frames": len(seq),
         },
     )

@@ -54,6 +54,7 @@ import numpy as np
 
 from geometry.camera import Camera
 from tracker.base import Tracker, TrackStatus, edge_distance
+from tracker.refine import affine_match_score, refine_positions
 from vo_front.errors import VoFrontError
 from vo_front.redetect import RedetectConfig, entering, redetect
 from vo_front.tracks import EndedTracks, EndReason, TrackTable
@@ -80,6 +81,8 @@ def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[st
 
 # a rescued position must be this far from the rejected one (else it is the same point)
 RESCUE_MIN_SHIFT_PX = 1.0
+# a velocity-start candidate must be this far from the tracker's position (and its start)
+VELOCITY_START_MIN_PX = 1.0
 
 _STATUS_REASON = {
     int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
@@ -146,6 +149,15 @@ class FrontendConfig:
     # the fast tuning seeds (22 runs, geometric mean 1.36x; 0.96x with the limit). None = off
     entry_band: float | None = 32.0
     entry_max_flow: float = 16.0
+    # velocity start, for anchored tracking with a photometric polish (the learned tracker):
+    # the polish also starts from each track's constant-velocity position, and where it ends
+    # more than a pixel from the tracker's position, the one whose affine-warped patch
+    # correlates better with the anchor's wins (tracker.refine.affine_match_score). It mends
+    # wrong matches a few px off, beyond the polish's reach: on rendered occlusion tuning
+    # seed 2, 917 tracks ended as geometric outliers (86 % truly visible, 4.2 px off), 513
+    # with it; the slow tuning tracks got 0.8-5.0 frames longer, the ATE moved within the
+    # noise (docs/vo_changes.md)
+    velocity_start: bool = True
 
 
 @dataclass
@@ -270,6 +282,14 @@ class Frontend:
     def entry_births(self) -> bool:
         """Whether new tracks start between anchors where content enters (entry_band)."""
         return self.anchored and self._border_klt is not None and self.config.entry_band is not None
+
+    @property
+    def velocity_start(self) -> bool:
+        """Whether anchored tracks also get the polish from their constant-velocity position
+        (FrontendConfig.velocity_start; trackers with a photometric polish only)."""
+        refine = getattr(getattr(self.tracker, "config", None), "refine", None)
+        polished = getattr(self.tracker.config, "photometric_refine", False) and refine is not None
+        return self.anchored and polished and self.config.velocity_start
 
     @property
     def frame_index(self) -> int:
@@ -439,11 +459,41 @@ class Frontend:
         kwargs = {"predicted": self._predicted()} if self.config.motion_prior else {}
         if self.anchored and self._anchor is not None:
             out = self.tracker.track(self._anchor, table.anchor, feats, **kwargs)
+            if self.velocity_start:
+                out.points[:] = self._velocity_start(feats, out.points, out.status)
         else:
             out = self.tracker.track(self._prev, table.points, feats, **kwargs)
         if self._border_klt is None or getattr(feats, "image", None) is None:
             return out.points, out.status, out.confidence
         return self._border_fallback(feats, out.points, out.status, out.confidence)
+
+    def _velocity_start(self, feats, points: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """``points`` with the anchored tracks that the polish from their constant-velocity
+        position matches better moved there (FrontendConfig.velocity_start)."""
+        table, refine = self.table, self.tracker.config.refine
+        rows = np.flatnonzero(
+            (status == int(TrackStatus.TRACKED))
+            & np.isfinite(table.anchor[:, 0])
+            & (table.age >= 2)
+        )
+        start = (table.points[rows] + table.velocity[rows]).astype(np.float32)
+        far = np.linalg.norm(points[rows] - start, axis=1) > VELOCITY_START_MIN_PX
+        rows, start = rows[far], start[far]
+        if not len(rows):
+            return points
+        anchor, image1, image2 = table.anchor[rows], self._anchor.image, feats.image
+        alt, ok = refine_positions(image1, anchor, image2, start, refine)
+        ok &= np.linalg.norm(alt - points[rows], axis=1) > VELOCITY_START_MIN_PX
+        rows, alt, anchor = rows[ok], alt[ok], anchor[ok]
+        if not len(rows):
+            return points
+        window, iterations = refine.affine_window or refine.window, refine.affine_iterations
+        score_tracked = affine_match_score(image1, anchor, image2, points[rows], window, iterations)
+        score_alt = affine_match_score(image1, anchor, image2, alt, window, iterations)
+        better = score_alt > score_tracked
+        points = points.copy()
+        points[rows[better]] = alt[better]
+        return points
 
     def _border_fallback(
         self, feats, points: np.ndarray, status: np.ndarray, confidence: np.ndarray
