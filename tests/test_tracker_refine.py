@@ -84,11 +84,16 @@ def _rotated_scaled_pair(angle_deg=10.0, scale=1.12, shift=(4.3, -2.1), size=(24
     return base.astype(np.uint8), image2.astype(np.uint8), m
 
 
-def test_affine_step_follows_a_rotated_and_scaled_patch():
+def _rotated_scaled_points(seed: int, n: int):
+    """The rotated and scaled pair, ``n`` points in image 1 and their true matches."""
     image1, image2, m = _rotated_scaled_pair()
-    rng = np.random.default_rng(4)
-    points = rng.uniform(60, 180, (200, 2)).astype(np.float32)
-    truth = points @ m[:, :2].T + m[:, 2]
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(60, 180, (n, 2)).astype(np.float32)
+    return image1, image2, points, points @ m[:, :2].T + m[:, 2], rng
+
+
+def test_affine_step_follows_a_rotated_and_scaled_patch():
+    image1, image2, points, truth, rng = _rotated_scaled_points(4, 200)
     predicted = truth + rng.uniform(-1.2, 1.2, truth.shape).astype(np.float32)
 
     def median_error(config):
@@ -117,10 +122,7 @@ def test_affine_step_keeps_the_prediction_where_there_is_no_texture():
 
 
 def test_affine_match_score_prefers_the_true_match_of_a_rotated_and_scaled_patch():
-    image1, image2, m = _rotated_scaled_pair()
-    rng = np.random.default_rng(5)
-    points = rng.uniform(60, 180, (100, 2)).astype(np.float32)
-    truth = points @ m[:, :2].T + m[:, 2]
+    image1, image2, points, truth, rng = _rotated_scaled_points(5, 100)
     near = truth + rng.uniform(-0.8, 0.8, truth.shape).astype(np.float32)
     wrong = truth + np.float32([3.0, -2.0])  # a match a few px off: scored where it is
     at_truth = affine_match_score(image1, points, image2, near, 21)
