@@ -155,8 +155,8 @@ class FrontendConfig:
     # correlates better with the anchor's wins (tracker.refine.affine_match_score). It mends
     # wrong matches a few px off, beyond the polish's reach: on rendered occlusion tuning
     # seed 2, 917 tracks ended as geometric outliers (86 % truly visible, 4.2 px off), 513
-    # with it; the slow tuning tracks got 0.8-5.0 frames longer, the ATE moved within the
-    # noise (docs/vo_changes.md)
+    # with it. Out of sample the tracks got longer and the ATE fell (geometric mean 0.76-0.89x
+    # per group of rendered sequences), for ~6 % of the frame time (docs/vo_changes.md)
     velocity_start: bool = True
 
 
@@ -287,8 +287,8 @@ class Frontend:
     def velocity_start(self) -> bool:
         """Whether anchored tracks also get the polish from their constant-velocity position
         (FrontendConfig.velocity_start; trackers with a photometric polish only)."""
-        refine = getattr(getattr(self.tracker, "config", None), "refine", None)
-        polished = getattr(self.tracker.config, "photometric_refine", False) and refine is not None
+        config = getattr(self.tracker, "config", None)
+        polished = getattr(config, "photometric_refine", False) and hasattr(config, "refine")
         return self.anchored and polished and self.config.velocity_start
 
     @property
@@ -468,8 +468,8 @@ class Frontend:
         return self._border_fallback(feats, out.points, out.status, out.confidence)
 
     def _velocity_start(self, feats, points: np.ndarray, status: np.ndarray) -> np.ndarray:
-        """``points`` with the anchored tracks that the polish from their constant-velocity
-        position matches better moved there (FrontendConfig.velocity_start)."""
+        """``points``, each anchored track moved to where the polish from its constant-velocity
+        position ends if that matches the anchor's patch better (FrontendConfig.velocity_start)."""
         table, refine = self.table, self.tracker.config.refine
         rows = np.flatnonzero(
             (status == int(TrackStatus.TRACKED))
