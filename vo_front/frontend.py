@@ -488,9 +488,9 @@ class Frontend:
         if not len(rows):
             return points
         window, iterations = refine.affine_window or refine.window, refine.affine_iterations
-        score_tracked = affine_match_score(image1, anchor, image2, points[rows], window, iterations)
-        score_alt = affine_match_score(image1, anchor, image2, alt, window, iterations)
-        better = score_alt > score_tracked
+        twice, both = np.tile(anchor, (2, 1)), np.concatenate([points[rows], alt])
+        score = affine_match_score(image1, twice, image2, both, window, iterations)
+        better = score[len(rows) :] > score[: len(rows)]
         points = points.copy()
         points[rows[better]] = alt[better]
         return points
