@@ -73,6 +73,7 @@ def run_one(
     border_band: float | str | None = "default",
     outlier_rescue: bool = False,
     velocity_start: bool = True,
+    ocl_threshold: float | None | str = "default",
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -83,6 +84,7 @@ def run_one(
         + (["--motion-prior"] if motion_prior else [])
         + (["--outlier-rescue"] if outlier_rescue else [])
         + ([] if velocity_start else ["--no-velocity-start"])
+        + ([] if ocl_threshold == "default" else ["--ocl-threshold", _ocl_flag(ocl_threshold)])
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
         + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
@@ -90,6 +92,10 @@ def run_one(
     m = cli.run(args)
     lost = int(m.get("states", {}).get("lost", 0))
     return {**m, "sequence": seq.name, "path": str(seq), "tracker": tracker, "lost_frames": lost}
+
+
+def _ocl_flag(threshold: float | None) -> str:
+    return "argmax" if threshold is None else str(threshold)
 
 
 def _fmt(v, spec: str) -> str:
@@ -213,8 +219,8 @@ def _git_commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import band_arg
-    from vo_front.frontend import FrontendConfig
+    from vo_front.cli import band_arg, ocl_arg
+    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
@@ -261,6 +267,14 @@ def main(argv: list[str] | None = None) -> int:
         help="front-end border fallback of the learned tracker (vo-front --border-band; "
         f"default {FrontendConfig.border_band:g})",
     )
+    p.add_argument(
+        "--ocl-threshold",
+        type=ocl_arg,
+        default=TRACKER_DEFAULTS["transformer"]["ocl_threshold"],
+        metavar="P|argmax",
+        help="the learned tracker's OCL decision (vo-front --ocl-threshold; default "
+        f"{TRACKER_DEFAULTS['transformer']['ocl_threshold']:g})",
+    )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
     p.add_argument("--json", type=Path, default=None, help="write all metrics here")
@@ -304,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.border_band,
                     args.outlier_rescue,
                     velocity_start=args.velocity_start,
+                    ocl_threshold=args.ocl_threshold,
                 )
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
@@ -336,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
             "motion_prior": args.motion_prior,
             "outlier_rescue": args.outlier_rescue,
             "velocity_start": args.velocity_start,
+            "ocl_threshold": "argmax" if args.ocl_threshold is None else args.ocl_threshold,
             "border_band": args.border_band,
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -255,6 +255,23 @@ def test_entry_band_option_reaches_the_frontend(sequence, tmp_path):
         assert json.loads((out / "metrics.json").read_text())["entry_band"] == expected, name
 
 
+def test_ocl_threshold_option_reaches_the_tracker(sequence, tmp_path, capsys):
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
+    for name, flags, expected in (
+        ("default", [], 0.5),
+        ("argmax", ["--ocl-threshold", "argmax"], "argmax"),
+        ("0.8", ["--ocl-threshold", "0.8"], 0.8),
+        ("klt", ["--tracker", "klt"], None),  # no OCL token
+    ):
+        out = tmp_path / name
+        assert cli.main(args + ["--out", str(out)] + flags) == 0
+        assert json.loads((out / "metrics.json").read_text())["ocl_threshold"] == expected, name
+    for bad in ("0", "1.5", "often"):
+        with pytest.raises(SystemExit):
+            cli.build_parser().parse_args([str(sequence), "--ocl-threshold", bad])
+        assert "'argmax'" in capsys.readouterr().err
+
+
 def test_velocity_start_option_reaches_the_frontend(sequence, tmp_path):
     args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
     for name, flags, expected in (

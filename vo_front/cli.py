@@ -91,7 +91,7 @@ def band_arg(text: str) -> float | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from vo_front.frontend import FrontendConfig
+    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
 
     p = argparse.ArgumentParser(
         prog="vo-front",
@@ -161,6 +161,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="learned tracker, anchored: do not also polish each track from its "
         "constant-velocity position (see FrontendConfig.velocity_start)",
     )
+    p.add_argument(
+        "--ocl-threshold",
+        type=ocl_arg,
+        default=TRACKER_DEFAULTS["transformer"]["ocl_threshold"],
+        metavar="P|argmax",
+        help="learned tracker: a point is occluded where p(OCL) >= P (default "
+        f"{TRACKER_DEFAULTS['transformer']['ocl_threshold']:g}); argmax = where the OCL token "
+        "beats every cell, as in the paper (see TRACKER_DEFAULTS)",
+    )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
     p.add_argument(
@@ -198,6 +207,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--quiet", action="store_true", help="no progress bar or summary (warnings still shown)"
     )
     return p
+
+
+def ocl_arg(text: str) -> float | None:
+    """``--ocl-threshold``: a probability in (0, 1], or ``argmax`` (None: the paper's rule)."""
+    if text.strip().lower() == "argmax":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a probability in (0, 1] or 'argmax'")
+    return value
 
 
 def _check_out(out: Path, overwrite: bool) -> None:
@@ -278,6 +300,7 @@ def run(args: argparse.Namespace) -> dict:
         _check_out(out, args.overwrite)
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
     anchored = {"auto": None, "anchored": True, "chained": False}[args.tracking]
+    learned = args.tracker == "transformer"
     config = FrontendConfig(
         tracker=args.tracker,
         anchored=anchored,
@@ -287,6 +310,7 @@ def run(args: argparse.Namespace) -> dict:
         border_band=args.border_band,
         entry_band=args.entry_band,
         velocity_start=args.velocity_start,
+        tracker_options={"ocl_threshold": args.ocl_threshold} if learned else {},
     )
     frontend = Frontend(seq.camera, config)
 
@@ -303,6 +327,9 @@ def run(args: argparse.Namespace) -> dict:
             "border_band": args.border_band if frontend.border_fallback else None,
             "entry_band": args.entry_band if frontend.entry_births else None,
             "velocity_start": frontend.velocity_start,
+            "ocl_threshold": ("argmax" if args.ocl_threshold is None else args.ocl_threshold)
+            if learned
+            else None,
             "sequence_frames": len(seq),
         },
     )
