@@ -220,7 +220,7 @@ def _git_commit() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     from vo_front.cli import band_arg, ocl_arg
-    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
+    from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
@@ -270,10 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ocl-threshold",
         type=ocl_arg,
-        default=TRACKER_DEFAULTS["transformer"]["ocl_threshold"],
+        default=None,
         metavar="P|argmax",
-        help="the learned tracker's OCL decision (vo-front --ocl-threshold; default "
-        f"{TRACKER_DEFAULTS['transformer']['ocl_threshold']:g})",
+        help="the learned tracker's OCL decision (vo-front --ocl-threshold; default argmax)",
     )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")

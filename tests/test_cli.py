@@ -258,9 +258,9 @@ def test_entry_band_option_reaches_the_frontend(sequence, tmp_path):
 def test_ocl_threshold_option_reaches_the_tracker(sequence, tmp_path, capsys):
     args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
     for name, flags, expected in (
-        ("default", [], 0.5),
+        ("default", [], "argmax"),
+        ("0.5", ["--ocl-threshold", "0.5"], 0.5),
         ("argmax", ["--ocl-threshold", "argmax"], "argmax"),
-        ("0.8", ["--ocl-threshold", "0.8"], 0.8),
         ("klt", ["--tracker", "klt"], None),  # no OCL token
     ):
         out = tmp_path / name

@@ -210,8 +210,7 @@ def test_learned_tracker_runs_through_the_same_path(forward_sequence):
     fe = Frontend(seq.camera, cfg)
     results = [fe.process(seq[i].image, seq[i].timestamp) for i in range(4)]
     assert fe.tracker.name != "klt"
-    assert fe.tracker.config.fb_check is False  # the front-end's choices (TRACKER_DEFAULTS)
-    assert fe.tracker.config.ocl_threshold == 0.5
+    assert fe.tracker.config.fb_check is False  # the front-end's choice (TRACKER_DEFAULTS)
     override = FrontendConfig(tracker="transformer", tracker_options={"fb_check": True})
     assert Frontend(seq.camera, override).tracker.config.fb_check is True
     assert len(results[0].tracks) > 50 and (results[0].tracks.status == "new").all()

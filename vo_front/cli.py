@@ -91,7 +91,7 @@ def band_arg(text: str) -> float | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
+    from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(
         prog="vo-front",
@@ -164,11 +164,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--ocl-threshold",
         type=ocl_arg,
-        default=TRACKER_DEFAULTS["transformer"]["ocl_threshold"],
+        default=None,
         metavar="P|argmax",
-        help="learned tracker: a point is occluded where p(OCL) >= P (default "
-        f"{TRACKER_DEFAULTS['transformer']['ocl_threshold']:g}); argmax = where the OCL token "
-        "beats every cell, as in the paper (see TRACKER_DEFAULTS)",
+        help="learned tracker: a point is occluded where p(OCL) >= P; default argmax: where "
+        "the OCL token beats every cell, as in the paper (0.5 gave longer tracks but a worse "
+        "ATE out of sample, docs/vo_experiments.md)",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")

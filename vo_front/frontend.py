@@ -67,14 +67,7 @@ __all__ = ["FrameResult", "Frontend", "FrontendConfig", "Tracks"]
 # 1, not the benchmark's): +39 ms CPU per frame at 640x480, surviving tracks no more
 # accurate (illumination: 7.7 % > 2 px either way), ATE 0.0182 vs 0.0166 (illumination),
 # and 1 lost frame on the fast sequence (none without it).
-# Its OCL decision is p(OCL) >= 0.5 (more likely occluded than not), not the paper's argmax
-# over the cells and the OCL token, which ends a visible point whenever its cell
-# probabilities are spread: on rendered handheld tuning seed 1, 98 % of the argmax's OCL
-# ends were visible points. On the rendered tuning seeds the tracks got longer on all 28
-# runs and the ATE lower on all 6 slow ones (docs/vo_changes.md, "OCL at p >= 0.5").
-TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "transformer": {"fb_check": False, "ocl_threshold": 0.5}
-}
+TRACKER_DEFAULTS: dict[str, dict[str, Any]] = {"transformer": {"fb_check": False}}
 
 
 def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
