@@ -137,10 +137,10 @@ def refine_positions(
     return refined, accepted
 
 
-def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """``image`` (H, W) float32 bilinearly sampled at ``xy`` (N, M, 2), N < 32767 -> (N, M);
-    border pixels repeat outside the image."""
-    return cv2.remap(image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``image`` (H, W) float32 bilinearly sampled at ``x``, ``y`` (N, M) each, N < 32767 ->
+    (N, M); border pixels repeat outside the image."""
+    return cv2.remap(image, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def refine_affine(
@@ -225,11 +225,15 @@ def _affine_fit(
 
     # template, x and y gradient of image 1 at the patch's pixels
     grad = [cv2.Sobel(img1, cv2.CV_32F, dx, 1 - dx, ksize=3) / 8.0 for dx in (1, 0)]
-    at1 = np.stack([p1[:, :1] + ox, p1[:, 1:] + oy], -1)
-    template, gx, gy = (_sample(image, at1) for image in (img1, *grad))
-    sd = np.stack([gx * ox, gx * oy, gy * ox, gy * oy, gx, gy], 1)  # (N, 6, M)
-    sd -= (sd * weight).sum(-1, keepdims=True)  # project out the patch's brightness offset
-    sd_w = sd * weight
+    at1 = p1[:, :1] + ox, p1[:, 1:] + oy
+    template, gx, gy = (_sample(image, *at1) for image in (img1, *grad))
+    sd = np.empty((n, 6, len(weight[0])), np.float32)  # steepest descent images
+    for i, (g_img, offset) in enumerate(((gx, ox), (gx, oy), (gy, ox), (gy, oy))):
+        np.multiply(g_img, offset, out=sd[:, i])
+    sd[:, 4], sd[:, 5] = gx, gy
+    sd_w = np.multiply(sd, weight)
+    sd -= sd_w.sum(-1, keepdims=True)  # project out the patch's brightness offset
+    np.multiply(sd, weight, out=sd_w)
     hessian = sd_w @ sd.transpose(0, 2, 1)
     ok = np.linalg.eigvalsh(hessian[:, 4:, 4:])[:, 0] > 1e-2  # textured (translation block)
     hessian[~ok] = np.eye(6)
@@ -243,26 +247,38 @@ def _affine_fit(
     a = np.tile(np.eye(2, dtype=np.float32), (n, 1, 1))  # image2 point = a @ offset + t
     t = p2.copy()
     step = np.full(n, np.inf, np.float32)
-    act = np.arange(n)  # points still moving, and their rows of the per-point arrays:
-    moving_sd_w, moving_h_inv, moving_template = sd_w, h_inv, template
-    for _ in range(iterations):
-        aa, tt = a[act], t[act]
-        err = _sample(img2, _warp_grid(aa, tt, ox, oy)) - moving_template
-        dp = (moving_h_inv @ (moving_sd_w @ err[..., None]))[..., 0]
-        # compose with the inverse of the increment: a <- a B^-1, t <- t - a B^-1 b
-        b00, b01, b10, b11 = 1 + dp[:, 0], dp[:, 1], dp[:, 2], 1 + dp[:, 3]
-        b_inv = np.stack([[b11, -b01], [-b10, b00]]).transpose(2, 0, 1)
-        aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
-        a[act], t[act] = aa, tt - (aa @ dp[:, 4:, None])[..., 0]
-        # px moved by the centre, or (translation fixed) by the patch's rim
-        step[act] = np.linalg.norm(dp[:, :4] * r if fix_translation else dp[:, 4:], axis=1)
-        moving = step[act] >= 0.01
-        if not moving.all():  # copy the per-point arrays only when the set shrinks
-            act = act[moving]
-            moving_sd_w, moving_h_inv = moving_sd_w[moving], moving_h_inv[moving]
-            moving_template = moving_template[moving]
-        if len(act) == 0:
-            break
+    # The points still moving are rows of a block of the per-point arrays. The block is
+    # compacted only when at most half of it still moves: copying it each time a point
+    # stops cost more than iterating the stopped ones, whose results are discarded (and
+    # whose arithmetic may overflow where a fit diverged: hence the errstate).
+    block = np.arange(n)
+    block_sd_w, block_h_inv, block_template = sd_w, h_inv, template
+    moving = np.ones(n, bool)  # over the block
+    xs, ys = np.empty_like(template), np.empty_like(template)  # image-2 sample positions
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(iterations):
+            k = len(block)
+            aa, tt = a[block], t[block]
+            x, y = _warp(aa, tt, ox, oy, xs[:k], ys[:k])
+            err = _sample(img2, x, y) - block_template
+            dp = (block_h_inv @ (block_sd_w @ err[..., None]))[..., 0]
+            # compose with the inverse of the increment: a <- a B^-1, t <- t - a B^-1 b
+            b00, b01, b10, b11 = 1 + dp[:, 0], dp[:, 1], dp[:, 2], 1 + dp[:, 3]
+            b_inv = np.stack([[b11, -b01], [-b10, b00]]).transpose(2, 0, 1)
+            aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
+            rows = block[moving]
+            a[rows], t[rows] = aa[moving], (tt - (aa @ dp[:, 4:, None])[..., 0])[moving]
+            # px moved by the centre, or (translation fixed) by the patch's rim
+            moved = np.linalg.norm(dp[:, :4] * r if fix_translation else dp[:, 4:], axis=1)
+            step[rows] = moved[moving]
+            moving &= moved >= 0.01
+            if not moving.any():
+                break
+            if moving.sum() <= k // 2:
+                block = block[moving]
+                block_sd_w, block_h_inv = block_sd_w[moving], block_h_inv[moving]
+                block_template = block_template[moving]
+                moving = np.ones(len(block), bool)
     singular = np.linalg.svd(a, compute_uv=False)
     ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
     ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
@@ -271,13 +287,18 @@ def _affine_fit(
     if with_warped:
         warped = np.zeros_like(template)
         if ok.any():
-            warped[ok] = _sample(img2, _warp_grid(a[ok], t[ok], ox, oy))
+            k = int(ok.sum())
+            warped[ok] = _sample(img2, *_warp(a[ok], t[ok], ox, oy, xs[:k], ys[:k]))
     return _AffineFit(p2, ok, template, warped, weight)
 
 
-def _warp_grid(a: np.ndarray, t: np.ndarray, ox: np.ndarray, oy: np.ndarray) -> np.ndarray:
-    """(N, M, 2) image-2 coordinates of the template offsets (ox, oy) under x -> a x + t."""
-    grid = np.empty((len(a), ox.shape[1], 2), np.float32)
-    grid[..., 0] = a[:, 0, :1] * ox + a[:, 0, 1:] * oy + t[:, :1]
-    grid[..., 1] = a[:, 1, :1] * ox + a[:, 1, 1:] * oy + t[:, 1:]
-    return grid
+def _warp(
+    a: np.ndarray, t: np.ndarray, ox: np.ndarray, oy: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Image-2 coordinates ``x``, ``y`` (N, M; written in place) of the template offsets
+    (ox, oy) under p -> a p + t."""
+    for row, out in ((0, x), (1, y)):
+        np.multiply(a[:, row, :1], ox, out=out)
+        out += a[:, row, 1:] * oy
+        out += t[:, row : row + 1]
+    return x, y
