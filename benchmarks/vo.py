@@ -73,7 +73,7 @@ def run_one(
     border_band: float | str | None = "default",
     outlier_rescue: bool = False,
     velocity_start: bool = True,
-    ocl_threshold: float | None | str = "default",
+    ocl_threshold: float | None = None,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
@@ -84,7 +84,7 @@ def run_one(
         + (["--motion-prior"] if motion_prior else [])
         + (["--outlier-rescue"] if outlier_rescue else [])
         + ([] if velocity_start else ["--no-velocity-start"])
-        + ([] if ocl_threshold == "default" else ["--ocl-threshold", _ocl_flag(ocl_threshold)])
+        + ["--ocl-threshold", str(cli.ocl_label(ocl_threshold))]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
         + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
@@ -92,10 +92,6 @@ def run_one(
     m = cli.run(args)
     lost = int(m.get("states", {}).get("lost", 0))
     return {**m, "sequence": seq.name, "path": str(seq), "tracker": tracker, "lost_frames": lost}
-
-
-def _ocl_flag(threshold: float | None) -> str:
-    return "argmax" if threshold is None else str(threshold)
 
 
 def _fmt(v, spec: str) -> str:
@@ -219,7 +215,7 @@ def _git_commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import band_arg, ocl_arg
+    from vo_front.cli import band_arg, ocl_arg, ocl_label
     from vo_front.frontend import FrontendConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -350,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
             "motion_prior": args.motion_prior,
             "outlier_rescue": args.outlier_rescue,
             "velocity_start": args.velocity_start,
-            "ocl_threshold": "argmax" if args.ocl_threshold is None else args.ocl_threshold,
+            "ocl_threshold": ocl_label(args.ocl_threshold),
             "border_band": args.border_band,
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),

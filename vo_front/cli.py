@@ -222,6 +222,11 @@ def ocl_arg(text: str) -> float | None:
     return value
 
 
+def ocl_label(threshold: float | None) -> float | str:
+    """How metrics.json and ``--ocl-threshold`` spell an OCL decision: P, or ``argmax``."""
+    return "argmax" if threshold is None else threshold
+
+
 def _check_out(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise OutputDirError(f"--out {out}: exists and is not a folder; choose another --out")
@@ -327,9 +332,7 @@ def run(args: argparse.Namespace) -> dict:
             "border_band": args.border_band if frontend.border_fallback else None,
             "entry_band": args.entry_band if frontend.entry_births else None,
             "velocity_start": frontend.velocity_start,
-            "ocl_threshold": ("argmax" if args.ocl_threshold is None else args.ocl_threshold)
-            if learned
-            else None,
+            "ocl_threshold": ocl_label(args.ocl_threshold) if learned else None,
             "sequence_frames": len(seq),
         },
     )
