@@ -211,23 +211,48 @@ def _affine_fit(
 ) -> _AffineFit:
     p1 = np.asarray(points1, np.float32).reshape(-1, 2)
     p2 = np.array(predicted, np.float32, copy=True).reshape(-1, 2)
-    n = len(p1)
-    if n == 0:
+    if len(p1) == 0:
         empty = np.zeros((0, int(window) ** 2), np.float32)
         return _AffineFit(p2, np.zeros(0, bool), empty, empty, np.ones((1, 1), np.float32))
-    img1 = image1.astype(np.float32)
     r = (int(window) - 1) / 2.0
     g = np.linspace(-r, r, int(window), dtype=np.float32)
     ox, oy = (v.ravel()[None] for v in np.meshgrid(g, g))  # (1, M) template coordinates
     sigma = max(r, 1.0) * 0.75  # Gaussian weights: the centre counts most
     weight = np.exp(-(ox**2 + oy**2) / (2 * sigma**2)).astype(np.float32)
     weight /= weight.sum()
+    template, sd_w, h_inv, ok = _templates(image1, p1, ox, oy, weight, fix_translation)
+    img2 = image2.astype(np.float32)
+    # px moved per step: by the centre, or (translation fixed) by the patch's rim
+    rim = r if fix_translation else None
+    a, t, step = _gauss_newton(img2, template, sd_w, h_inv, p2, ox, oy, iterations, rim)
+    singular = np.linalg.svd(a, compute_uv=False)
+    ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
+    ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
+    p2[ok] = t[ok]
+    warped = None
+    if with_warped:
+        warped = np.zeros_like(template)
+        if ok.any():
+            x, y = np.empty_like(template[ok]), np.empty_like(template[ok])
+            warped[ok] = _sample(img2, *_warp(a[ok], t[ok], ox, oy, x, y))
+    return _AffineFit(p2, ok, template, warped, weight)
 
-    # template, x and y gradient of image 1 at the patch's pixels
+
+def _templates(
+    image1: np.ndarray,
+    p1: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    weight: np.ndarray,
+    fix_translation: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each point's patch in image 1 (N, M), its weighted steepest-descent images (N, 6, M),
+    the inverse Gauss-Newton Hessians (N, 6, 6) and a mask of the textured patches."""
+    img1 = image1.astype(np.float32)
     grad = [cv2.Sobel(img1, cv2.CV_32F, dx, 1 - dx, ksize=3) / 8.0 for dx in (1, 0)]
     at1 = p1[:, :1] + ox, p1[:, 1:] + oy
     template, gx, gy = (_sample(image, *at1) for image in (img1, *grad))
-    sd = np.empty((n, 6, len(weight[0])), np.float32)  # steepest descent images
+    sd = np.empty((len(p1), 6, ox.shape[1]), np.float32)
     for i, (g_img, offset) in enumerate(((gx, ox), (gx, oy), (gy, ox), (gy, oy))):
         np.multiply(g_img, offset, out=sd[:, i])
     sd[:, 4], sd[:, 5] = gx, gy
@@ -242,10 +267,26 @@ def _affine_fit(
         h_inv[:, :4, :4] = np.linalg.inv(hessian[:, :4, :4])
     else:
         h_inv = np.linalg.inv(hessian)
+    return template, sd_w, h_inv, ok
 
-    img2 = image2.astype(np.float32)
+
+def _gauss_newton(
+    img2: np.ndarray,
+    template: np.ndarray,
+    sd_w: np.ndarray,
+    h_inv: np.ndarray,
+    start: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    iterations: int,
+    rim: float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse-compositional iterations from the pure translations to ``start``: each point's
+    2x2 part ``a`` (N, 2, 2), centre ``t`` (N, 2) and last step (px; the centre's, or with
+    ``rim`` the patch rim's)."""
+    n = len(start)
     a = np.tile(np.eye(2, dtype=np.float32), (n, 1, 1))  # image2 point = a @ offset + t
-    t = p2.copy()
+    t = start.copy()
     step = np.full(n, np.inf, np.float32)
     # The points still moving are rows of a block of the per-point arrays. The block is
     # compacted only when at most half of it still moves: copying it each time a point
@@ -268,8 +309,7 @@ def _affine_fit(
             aa = aa @ (b_inv / (b00 * b11 - b01 * b10)[:, None, None])
             rows = block[moving]
             a[rows], t[rows] = aa[moving], (tt - (aa @ dp[:, 4:, None])[..., 0])[moving]
-            # px moved by the centre, or (translation fixed) by the patch's rim
-            moved = np.linalg.norm(dp[:, :4] * r if fix_translation else dp[:, 4:], axis=1)
+            moved = np.linalg.norm(dp[:, :4] * rim if rim is not None else dp[:, 4:], axis=1)
             step[rows] = moved[moving]
             moving &= moved >= 0.01
             if not moving.any():
@@ -279,17 +319,7 @@ def _affine_fit(
                 block_sd_w, block_h_inv = block_sd_w[moving], block_h_inv[moving]
                 block_template = block_template[moving]
                 moving = np.ones(len(block), bool)
-    singular = np.linalg.svd(a, compute_uv=False)
-    ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
-    ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
-    p2[ok] = t[ok]
-    warped = None
-    if with_warped:
-        warped = np.zeros_like(template)
-        if ok.any():
-            k = int(ok.sum())
-            warped[ok] = _sample(img2, *_warp(a[ok], t[ok], ox, oy, xs[:k], ys[:k]))
-    return _AffineFit(p2, ok, template, warped, weight)
+    return a, t, step
 
 
 def _warp(
