@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 
 from tracker.refine import (
+    PatchCache,
     RefineConfig,
     affine_match_score,
     brightness_map,
@@ -132,3 +133,31 @@ def test_affine_match_score_prefers_the_true_match_of_a_rotated_and_scaled_patch
     flat = np.full((100, 100), 128, np.uint8)
     np.testing.assert_array_equal(affine_match_score(flat, points[:2], flat, points[:2], 21), -1)
     assert affine_match_score(flat, np.zeros((0, 2)), flat, np.zeros((0, 2)), 21).shape == (0,)
+
+
+def test_patch_cache_gives_the_uncached_results_across_calls():
+    """A PatchCache serves image 1's patches to later calls with other point subsets (and
+    repeated points), with results equal to the uncached ones; another image 1 or window is
+    computed afresh, and a full cache starts over."""
+    image1, image2, points, truth, rng = _rotated_scaled_points(5, 120)
+    predicted = truth + rng.uniform(-1.0, 1.0, truth.shape).astype(np.float32)
+    for max_points in (PatchCache.max_points, 50):
+        cache = PatchCache()
+        cache.max_points = max_points
+        for rows in (np.arange(0, 80), np.arange(40, 120), np.r_[0:10, 0:10, 100:120]):
+            p1, p2 = points[rows], predicted[rows]
+            expected = refine_affine(image1, p1, image2, p2, 21)
+            got = refine_affine(image1, p1, image2, p2, 21, cache=cache)
+            for e, g in zip(expected, got, strict=True):
+                np.testing.assert_array_equal(e, g)
+            np.testing.assert_array_equal(
+                affine_match_score(image1, p1, image2, p2, 21),
+                affine_match_score(image1, p1, image2, p2, 21, cache=cache),
+            )
+    other = image1.copy()  # equal pixels, another image: not served
+    assert cache.serves(image1, 21) and not cache.serves(other, 21)
+    assert not cache.serves(image1, 15)
+    np.testing.assert_array_equal(
+        refine_positions(other, points, image2, predicted, RefineConfig(), cache)[0],
+        refine_positions(other, points, image2, predicted, RefineConfig())[0],
+    )

@@ -29,7 +29,7 @@ from tracker.checkpoint import load_checkpoint, load_state
 from tracker.denoise import denoise
 from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
-from tracker.refine import RefineConfig, refine_positions
+from tracker.refine import PatchCache, RefineConfig, refine_positions
 
 
 def shipped_weights() -> Path:
@@ -86,6 +86,8 @@ class LearnedFeatures:
     fine: torch.Tensor  # (1, 24, ceil(H/4), ceil(W/4))
     fine_map: torch.Tensor | None = None  # the model's fine descriptor map, made on first use
     tokens: torch.Tensor | None = None  # the model's image-2 tokens, made on first use
+    # the photometric polish's patches of this image, kept while it is image 1 (an anchor)
+    patches: PatchCache = field(default_factory=PatchCache, repr=False)
 
 
 def load_tracker_modules(
@@ -246,7 +248,7 @@ class LearnedTracker(Tracker):
         if self.config.photometric_refine:
             ok = np.flatnonzero(st == TrackStatus.TRACKED)
             pos[ok], _ = refine_positions(
-                prev.image, pts[idx[ok]], cur.image, pos[ok], self.config.refine
+                prev.image, pts[idx[ok]], cur.image, pos[ok], self.config.refine, prev.patches
             )
         if self.config.fb_check:
             ok = np.flatnonzero(st == TrackStatus.TRACKED)

@@ -87,11 +87,13 @@ def refine_positions(
     image2: np.ndarray,
     predicted: np.ndarray,
     config: RefineConfig | None = None,
+    cache: PatchCache | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Refine ``predicted`` (N,2) positions in ``image2`` of ``points1`` in ``image1``.
 
     Returns the refined positions (float32, a copy) and a bool mask of the points
-    whose refinement was accepted; the others keep their predicted position.
+    whose refinement was accepted; the others keep their predicted position. ``cache``
+    keeps the affine step's image-1 patches for the next call with the same ``image1``.
     """
     config = config or RefineConfig()
     refined = np.array(predicted, dtype=np.float32, copy=True).reshape(-1, 2)
@@ -128,9 +130,8 @@ def refine_positions(
     refined[accepted] = out[accepted]
     if config.affine_window:
         idx = np.flatnonzero(accepted)
-        pos, ok = refine_affine(
-            image1, p1[idx, 0], image2, refined[idx], config.affine_window, config.affine_iterations
-        )
+        window, iterations = config.affine_window, config.affine_iterations
+        pos, ok = refine_affine(image1, p1[idx, 0], image2, refined[idx], window, iterations, cache)
         prior = np.asarray(predicted, np.float32).reshape(-1, 2)[idx]
         ok &= np.linalg.norm(pos - prior, axis=1) <= config.max_shift
         refined[idx[ok]] = pos[ok]
@@ -150,6 +151,7 @@ def refine_affine(
     predicted: np.ndarray,
     window: int,
     iterations: int = 10,
+    cache: PatchCache | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Affine Lucas-Kanade (inverse compositional, bias projected out) from ``predicted``.
 
@@ -159,7 +161,7 @@ def refine_affine(
     (float32) and a mask of the points that converged to a well-conditioned, moderate warp
     (the others keep their prediction).
     """
-    fit = _affine_fit(image1, points1, image2, predicted, window, iterations)
+    fit = _affine_fit(image1, points1, image2, predicted, window, iterations, cache=cache)
     return fit.centres, fit.ok
 
 
@@ -170,6 +172,7 @@ def affine_match_score(
     points2: np.ndarray,
     window: int,
     iterations: int = 10,
+    cache: PatchCache | None = None,
 ) -> np.ndarray:
     """How well each ``points2`` in ``image2`` matches its ``points1`` in ``image1``: the
     Gaussian-weighted normalised cross-correlation (-1..1) of the ``window`` patch and
@@ -179,7 +182,15 @@ def affine_match_score(
     across many frames, and unlike a full fit it scores ``points2`` itself, not where a
     fit from it would end."""
     fit = _affine_fit(
-        image1, points1, image2, points2, window, iterations, with_warped=True, fix_translation=True
+        image1,
+        points1,
+        image2,
+        points2,
+        window,
+        iterations,
+        True,
+        fix_translation=True,
+        cache=cache,
     )
     if len(fit.centres) == 0:
         return np.zeros(0)
@@ -188,6 +199,61 @@ def affine_match_score(
     den = np.sqrt((fit.weight * x * x).sum(-1) * (fit.weight * y * y).sum(-1))
     ncc = (fit.weight * x * y).sum(-1) / np.maximum(den, 1e-12)
     return np.where(fit.ok & (den > 0), ncc, -1.0)
+
+
+class PatchCache:
+    """Image 1's patches for the affine fit, kept by point across calls.
+
+    The inverse-compositional fit's per-patch work (the template, its steepest-descent
+    images and Hessian: half the fit's time) depends on image 1 and the point only, so
+    while image 1 stays the same (an anchor frame, for many frames) it is done once per
+    point. A cache serves the first image (by identity: do not modify it in place) and
+    window it is used with; calls with others compute afresh.
+    """
+
+    max_points = 8192  # forget everything past this many (memory ~13 kB a point at 21 px)
+
+    def __init__(self) -> None:
+        self._image: np.ndarray | None = None
+        self._window: int | None = None
+        self._keys = np.zeros(0, np.int64)  # sorted; the float32 bits of x and y
+        self._arrays: tuple[np.ndarray, ...] = ()
+
+    def serves(self, image1: np.ndarray, window: int) -> bool:
+        """Whether the cache holds (or will hold) patches of ``image1`` at ``window``."""
+        if self._image is None:
+            self._image, self._window = image1, int(window)
+        return image1 is self._image and int(window) == self._window
+
+    def get(self, points: np.ndarray, compute) -> tuple[np.ndarray, ...]:
+        """The arrays ``compute(points)`` returns (each indexed by point first), made by
+        ``compute`` only for the points not seen before."""
+        points = np.ascontiguousarray(points, np.float32).reshape(-1, 2)
+        keys = points.view(np.int64).ravel()
+        rows = self._rows(keys)
+        missing = rows < 0
+        if missing.any():
+            if len(self._keys) + missing.sum() > self.max_points:
+                self._keys, self._arrays = self._keys[:0], ()
+                missing[:] = True
+            new_keys, first = np.unique(keys[missing], return_index=True)
+            new = compute(points[missing][first])
+            old = self._arrays or tuple(a[:0] for a in new)
+            merged = np.concatenate([self._keys, new_keys])
+            order = np.argsort(merged, kind="stable")
+            self._keys = merged[order]
+            self._arrays = tuple(
+                np.concatenate([o, a])[order] for o, a in zip(old, new, strict=True)
+            )
+            rows = self._rows(keys)
+        return tuple(a[rows] for a in self._arrays)
+
+    def _rows(self, keys: np.ndarray) -> np.ndarray:
+        """Row of each key in the cache, -1 where absent."""
+        if not len(self._keys):
+            return np.full(len(keys), -1)
+        pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+        return np.where(self._keys[pos] == keys, pos, -1)
 
 
 @dataclass
@@ -208,6 +274,7 @@ def _affine_fit(
     iterations: int,
     with_warped: bool = False,
     fix_translation: bool = False,
+    cache: PatchCache | None = None,
 ) -> _AffineFit:
     p1 = np.asarray(points1, np.float32).reshape(-1, 2)
     p2 = np.array(predicted, np.float32, copy=True).reshape(-1, 2)
@@ -220,7 +287,17 @@ def _affine_fit(
     sigma = max(r, 1.0) * 0.75  # Gaussian weights: the centre counts most
     weight = np.exp(-(ox**2 + oy**2) / (2 * sigma**2)).astype(np.float32)
     weight /= weight.sum()
-    template, sd_w, h_inv, ok = _templates(image1, p1, ox, oy, weight, fix_translation)
+
+    def templates(points: np.ndarray) -> tuple[np.ndarray, ...]:
+        return _templates(image1, points, ox, oy, weight)
+
+    usable = cache is not None and cache.serves(image1, window)
+    template, sd_w, hessian, ok = cache.get(p1, templates) if usable else templates(p1)
+    if fix_translation:  # solve for the 2x2 part only: the translation increment stays 0
+        h_inv = np.zeros_like(hessian)
+        h_inv[:, :4, :4] = np.linalg.inv(hessian[:, :4, :4])
+    else:
+        h_inv = np.linalg.inv(hessian)
     img2 = image2.astype(np.float32)
     # px moved per step: by the centre, or (translation fixed) by the patch's rim
     rim = r if fix_translation else None
@@ -244,10 +321,10 @@ def _templates(
     ox: np.ndarray,
     oy: np.ndarray,
     weight: np.ndarray,
-    fix_translation: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each point's patch in image 1 (N, M), its weighted steepest-descent images (N, 6, M),
-    the inverse Gauss-Newton Hessians (N, 6, 6) and a mask of the textured patches."""
+    the Gauss-Newton Hessians (N, 6, 6; identity where untextured) and a mask of the
+    textured patches."""
     img1 = image1.astype(np.float32)
     grad = [cv2.Sobel(img1, cv2.CV_32F, dx, 1 - dx, ksize=3) / 8.0 for dx in (1, 0)]
     at1 = p1[:, :1] + ox, p1[:, 1:] + oy
@@ -262,12 +339,7 @@ def _templates(
     hessian = sd_w @ sd.transpose(0, 2, 1)
     ok = np.linalg.eigvalsh(hessian[:, 4:, 4:])[:, 0] > 1e-2  # textured (translation block)
     hessian[~ok] = np.eye(6)
-    if fix_translation:  # solve for the 2x2 part only: the translation increment stays 0
-        h_inv = np.zeros_like(hessian)
-        h_inv[:, :4, :4] = np.linalg.inv(hessian[:, :4, :4])
-    else:
-        h_inv = np.linalg.inv(hessian)
-    return template, sd_w, h_inv, ok
+    return template, sd_w, hessian, ok
 
 
 def _gauss_newton(

@@ -482,14 +482,15 @@ class Frontend:
         if not len(rows):
             return points
         anchor, image1, image2 = table.anchor[rows], self._anchor.image, feats.image
-        alt, ok = refine_positions(image1, anchor, image2, start, refine)
+        patches = getattr(self._anchor, "patches", None)  # tracker.refine.PatchCache
+        alt, ok = refine_positions(image1, anchor, image2, start, refine, patches)
         ok &= np.linalg.norm(alt - points[rows], axis=1) > VELOCITY_START_MIN_PX
         rows, alt, anchor = rows[ok], alt[ok], anchor[ok]
         if not len(rows):
             return points
         window, iterations = refine.affine_window or refine.window, refine.affine_iterations
         twice, both = np.tile(anchor, (2, 1)), np.concatenate([points[rows], alt])
-        score = affine_match_score(image1, twice, image2, both, window, iterations)
+        score = affine_match_score(image1, twice, image2, both, window, iterations, patches)
         better = score[len(rows) :] > score[: len(rows)]
         points = points.copy()
         points[rows[better]] = alt[better]
