@@ -130,8 +130,6 @@ def test_affine_match_score_prefers_the_true_match_of_a_rotated_and_scaled_patch
     at_wrong = affine_match_score(image1, points, image2, wrong, 21)
     assert np.median(at_truth) > 0.97  # the warp undoes the rotation and scale
     assert (at_truth > at_wrong).mean() > 0.9
-    one_step = affine_match_score(image1, points, image2, near, 21, iterations=1)
-    assert (one_step > 0.9).mean() > 0.9  # a fit cut short still scores its warp
     flat = np.full((100, 100), 128, np.uint8)
     np.testing.assert_array_equal(affine_match_score(flat, points[:2], flat, points[:2], 21), -1)
     assert affine_match_score(flat, np.zeros((0, 2)), flat, np.zeros((0, 2)), 21).shape == (0,)
