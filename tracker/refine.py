@@ -177,8 +177,7 @@ def affine_match_score(
     """How well each ``points2`` in ``image2`` matches its ``points1`` in ``image1``: the
     Gaussian-weighted normalised cross-correlation (-1..1) of the ``window`` patch and
     ``image2`` under the affine warp centred on ``points2`` that fits best (the 2x2 part
-    fitted as in `refine_affine`, the centre held, as far as ``iterations`` take it); -1
-    where the patch has no texture or the warp degenerates. Unlike a square
+    fitted as in `refine_affine`, the centre held); -1 where that fit fails. Unlike a square
     patch's correlation it is not lowered by the rotation, scale or shear a patch undergoes
     across many frames, and unlike a full fit it scores ``points2`` itself, not where a
     fit from it would end."""
@@ -304,10 +303,8 @@ def _affine_fit(
     rim = r if fix_translation else None
     a, t, step = _gauss_newton(img2, template, sd_w, h_inv, p2, ox, oy, iterations, rim)
     singular = np.linalg.svd(a, compute_uv=False)
-    ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1)
+    ok &= np.isfinite(a).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (step < 0.05)
     ok &= (singular[:, 0] < 1.5) & (singular[:, 1] > 1 / 1.5)
-    if not fix_translation:  # a refined centre must have converged; a score takes the warp
-        ok &= step < 0.05  # as the iterations left it (half of them had not converged)
     p2[ok] = t[ok]
     warped = None
     if with_warped:
