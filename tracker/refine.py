@@ -188,7 +188,7 @@ def affine_match_score(
         points2,
         window,
         iterations,
-        True,
+        with_warped=True,
         fix_translation=True,
         cache=cache,
     )
@@ -310,7 +310,7 @@ def _affine_fit(
     if with_warped:
         warped = np.zeros_like(template)
         if ok.any():
-            x, y = np.empty_like(template[ok]), np.empty_like(template[ok])
+            x, y = (np.empty((int(ok.sum()), template.shape[1]), np.float32) for _ in "xy")
             warped[ok] = _sample(img2, *_warp(a[ok], t[ok], ox, oy, x, y))
     return _AffineFit(p2, ok, template, warped, weight)
 
