@@ -4,6 +4,7 @@
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
                             [--seed 0[,4,5 ...]] [--motion-prior] [--outlier-rescue]
                             [--border-band PX|off] [--no-velocity-start]
+                            [--no-neighbour-start]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -73,6 +74,7 @@ def run_one(
     border_band: float | str | None = "default",
     outlier_rescue: bool = False,
     velocity_start: bool = True,
+    neighbour_start: bool = True,
     ocl_threshold: float | None = None,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
@@ -84,6 +86,7 @@ def run_one(
         + (["--motion-prior"] if motion_prior else [])
         + (["--outlier-rescue"] if outlier_rescue else [])
         + ([] if velocity_start else ["--no-velocity-start"])
+        + ([] if neighbour_start else ["--no-neighbour-start"])
         + ["--ocl-threshold", str(cli.ocl_label(ocl_threshold))]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
@@ -198,6 +201,7 @@ def _frontend_meta() -> dict:
         "entry_band": c.entry_band,
         "entry_max_flow": c.entry_max_flow,
         "velocity_start": c.velocity_start,
+        "neighbour_start": c.neighbour_start,
     }
 
 
@@ -247,6 +251,12 @@ def main(argv: list[str] | None = None) -> int:
         dest="velocity_start",
         action="store_false",
         help="front-end without the velocity start (vo-front --no-velocity-start)",
+    )
+    p.add_argument(
+        "--no-neighbour-start",
+        dest="neighbour_start",
+        action="store_false",
+        help="front-end without the neighbour start (vo-front --no-neighbour-start)",
     )
     p.add_argument(
         "--flow-outlier-px",
@@ -313,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.border_band,
                     args.outlier_rescue,
                     velocity_start=args.velocity_start,
+                    neighbour_start=args.neighbour_start,
                     ocl_threshold=args.ocl_threshold,
                 )
             except (VoFrontError, TrackerError) as exc:
@@ -346,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             "motion_prior": args.motion_prior,
             "outlier_rescue": args.outlier_rescue,
             "velocity_start": args.velocity_start,
+            "neighbour_start": args.neighbour_start,
             "ocl_threshold": ocl_label(args.ocl_threshold),
             "border_band": args.border_band,
             "started": started,

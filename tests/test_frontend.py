@@ -590,11 +590,16 @@ class _MismatchingTracker(KLTTracker):
 def test_velocity_start_mends_wrong_matches_the_polish_cannot_reach(velocity_start):
     """The polish from each track's constant-velocity position finds the true match where the
     tracker's is a few px off, and the better-correlating one is kept
-    (FrontendConfig.velocity_start); without it the wrong matches stand."""
+    (FrontendConfig.velocity_start); without it the wrong matches stand. (The neighbour start
+    is off: the wrong matches fill a 40 px band, so their neighbours are wrong too.)"""
     world = _world(9)
-    cfg = FrontendConfig(velocity_start=velocity_start, redetect=RedetectConfig(target_tracks=150))
+    cfg = FrontendConfig(
+        velocity_start=velocity_start,
+        neighbour_start=False,
+        redetect=RedetectConfig(target_tracks=150),
+    )
     fe = Frontend(CAM, cfg, tracker=_MismatchingTracker(), odometry=RecordingOdometry())
-    assert fe.anchored and fe.velocity_start == velocity_start
+    assert fe.anchored and fe.velocity_start == velocity_start and not fe.neighbour_start
     frames = [world[40:160, 40 + 2 * k : 200 + 2 * k].copy() for k in range(4)]
     results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
     p0 = dict(zip(results[0].tracks.ids.tolist(), results[0].tracks.pixels, strict=True))
@@ -610,3 +615,44 @@ def test_velocity_start_mends_wrong_matches_the_polish_cannot_reach(velocity_sta
         else:
             np.testing.assert_allclose(err, 5.0, atol=0.3)
     assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker()).velocity_start  # chained
+
+
+class _ScatteredMismatchTracker(KLTTracker):
+    """A learned-tracker stand-in (anchored, polished) that matches every fourth point 5 px
+    to the right from its first call on: wrong matches of tracks too young for a velocity."""
+
+    name = "scattered"
+
+    def __init__(self) -> None:
+        super().__init__(_PolishedConfig())
+
+    def track(self, prev, points, cur, predicted=None):
+        out = super().track(prev, points, cur, predicted)
+        out.points[::4, 0] += 5.0
+        return out
+
+
+@pytest.mark.parametrize("neighbour_start", [True, False])
+def test_neighbour_start_mends_wrong_matches_of_young_tracks(neighbour_start):
+    """On the first tracked frame, where no track has a velocity yet, the polish from where
+    the neighbours' flow puts a track finds the true match of a wrong one, and the
+    better-correlating position is kept (FrontendConfig.neighbour_start); without it a
+    quarter of the matches stay 5 px off."""
+    world = _world(9)
+    cfg = FrontendConfig(
+        neighbour_start=neighbour_start, redetect=RedetectConfig(target_tracks=150)
+    )
+    fe = Frontend(CAM, cfg, tracker=_ScatteredMismatchTracker(), odometry=RecordingOdometry())
+    assert fe.anchored and fe.neighbour_start == neighbour_start
+    first, second = (
+        fe.process(world[40:160, 40 + 2 * k : 200 + 2 * k].copy(), 0.1 * k) for k in range(2)
+    )
+    p0 = dict(zip(first.tracks.ids.tolist(), first.tracks.pixels, strict=True))
+    live = [i for i in second.tracks.ids.tolist() if i in p0]
+    assert len(live) >= 0.8 * len(p0) >= 60
+    pos = dict(zip(second.tracks.ids.tolist(), second.tracks.pixels, strict=True))
+    err = np.array([pos[i][0] - p0[i][0] + 2.0 for i in live])  # the pan: 2 px to the left
+    if neighbour_start:
+        assert np.mean(np.abs(err) < 0.3) >= 0.95
+    else:
+        assert 0.2 <= np.mean(np.abs(err - 5.0) < 0.3) <= 0.3

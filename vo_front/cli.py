@@ -3,7 +3,7 @@
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
              [--motion-prior] [--outlier-rescue]
              [--flow-outlier-px PX] [--border-band PX|off] [--entry-band PX|off]
-             [--no-velocity-start]
+             [--no-velocity-start] [--no-neighbour-start]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -162,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
         "constant-velocity position (see FrontendConfig.velocity_start)",
     )
     p.add_argument(
+        "--no-neighbour-start",
+        dest="neighbour_start",
+        action="store_false",
+        help="learned tracker, anchored: do not also polish each track from where its "
+        "neighbours' flow puts it (see FrontendConfig.neighbour_start)",
+    )
+    p.add_argument(
         "--ocl-threshold",
         type=ocl_arg,
         default=None,
@@ -315,6 +322,7 @@ def run(args: argparse.Namespace) -> dict:
         border_band=args.border_band,
         entry_band=args.entry_band,
         velocity_start=args.velocity_start,
+        neighbour_start=args.neighbour_start,
         tracker_options={"ocl_threshold": args.ocl_threshold} if learned else {},
     )
     frontend = Frontend(seq.camera, config)
@@ -332,6 +340,7 @@ def run(args: argparse.Namespace) -> dict:
             "border_band": args.border_band if frontend.border_fallback else None,
             "entry_band": args.entry_band if frontend.entry_births else None,
             "velocity_start": frontend.velocity_start,
+            "neighbour_start": frontend.neighbour_start,
             "ocl_threshold": ocl_label(args.ocl_threshold) if learned else None,
             "sequence_frames": len(seq),
         },

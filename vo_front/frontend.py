@@ -81,8 +81,9 @@ def tracker_options(name: str, options: dict[str, Any] | None = None) -> dict[st
 
 # a rescued position must be this far from the rejected one (else it is the same point)
 RESCUE_MIN_SHIFT_PX = 1.0
-# a velocity-start candidate must be this far from the tracker's position (and its start)
-VELOCITY_START_MIN_PX = 1.0
+# a candidate of another start must be this far from the tracker's position (and its start)
+OTHER_START_MIN_PX = 1.0
+NEIGHBOUR_START_K = 8  # the neighbours whose median flow makes a track's neighbour start
 
 _STATUS_REASON = {
     int(TrackStatus.OCCLUDED): EndReason.OCCLUDED,
@@ -158,6 +159,12 @@ class FrontendConfig:
     # with it. Out of sample the tracks got longer and the ATE fell (geometric mean 0.76-0.89x
     # per group of rendered sequences), for ~6 % of the frame time (docs/vo_changes.md)
     velocity_start: bool = True
+    # neighbour start, beside the velocity start: the polish also starts from where the
+    # median flow of a track's 8 nearest tracks (from the anchor) puts it, and the best of
+    # the three affine-warped matches wins. It reaches the wrong matches of tracks too young
+    # for a velocity and of jerky motion: on the 22 fast tuning runs the ATE fell by a
+    # geometric mean of 0.67x, on the 6 slow ones by 0.80x (docs/vo_changes.md)
+    neighbour_start: bool = True
 
 
 @dataclass
@@ -287,9 +294,24 @@ class Frontend:
     def velocity_start(self) -> bool:
         """Whether anchored tracks also get the polish from their constant-velocity position
         (FrontendConfig.velocity_start; trackers with a photometric polish only)."""
+        return self._polished_anchored and self.config.velocity_start
+
+    @property
+    def neighbour_start(self) -> bool:
+        """Whether anchored tracks also get the polish from their neighbours' flow
+        (FrontendConfig.neighbour_start; trackers with a photometric polish only)."""
+        return self._polished_anchored and self.config.neighbour_start
+
+    @property
+    def other_starts(self) -> bool:
+        """Whether the polish also runs from any start besides the tracker's position."""
+        return self.velocity_start or self.neighbour_start
+
+    @property
+    def _polished_anchored(self) -> bool:
         config = getattr(self.tracker, "config", None)
         polished = getattr(config, "photometric_refine", False) and hasattr(config, "refine")
-        return self.anchored and polished and self.config.velocity_start
+        return self.anchored and polished
 
     @property
     def frame_index(self) -> int:
@@ -459,41 +481,57 @@ class Frontend:
         kwargs = {"predicted": self._predicted()} if self.config.motion_prior else {}
         if self.anchored and self._anchor is not None:
             out = self.tracker.track(self._anchor, table.anchor, feats, **kwargs)
-            if self.velocity_start:
-                out.points[:] = self._velocity_start(feats, out.points, out.status)
+            if self.other_starts:
+                out.points[:] = self._other_starts(feats, out.points, out.status)
         else:
             out = self.tracker.track(self._prev, table.points, feats, **kwargs)
         if self._border_klt is None or getattr(feats, "image", None) is None:
             return out.points, out.status, out.confidence
         return self._border_fallback(feats, out.points, out.status, out.confidence)
 
-    def _velocity_start(self, feats, points: np.ndarray, status: np.ndarray) -> np.ndarray:
-        """``points``, each anchored track moved to where the polish from its constant-velocity
-        position ends if that matches the anchor's patch better (FrontendConfig.velocity_start)."""
+    def _other_starts(self, feats, points: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """``points``, each anchored track moved to where the polish from another start ends
+        if that matches the anchor's patch better: the track's constant-velocity position
+        (FrontendConfig.velocity_start) and its neighbours' flow (neighbour_start)."""
         table, refine = self.table, self.tracker.config.refine
         rows = np.flatnonzero(
-            (status == int(TrackStatus.TRACKED))
-            & np.isfinite(table.anchor[:, 0])
-            & (table.age >= 2)
+            (status == int(TrackStatus.TRACKED)) & np.isfinite(table.anchor[:, 0])
         )
-        start = (table.points[rows] + table.velocity[rows]).astype(np.float32)
-        far = np.linalg.norm(points[rows] - start, axis=1) > VELOCITY_START_MIN_PX
-        rows, start = rows[far], start[far]
         if not len(rows):
             return points
-        anchor, image1, image2 = table.anchor[rows], self._anchor.image, feats.image
+        anchor, current = table.anchor[rows], points[rows]
+        starts = []
+        if self.config.velocity_start:
+            velocity = (table.points[rows] + table.velocity[rows]).astype(np.float32)
+            velocity[table.age[rows] < 2] = np.nan  # no velocity yet
+            starts.append(velocity)
+        if self.config.neighbour_start:
+            starts.append(neighbour_flow(anchor, current))
+        image1, image2 = self._anchor.image, feats.image
         patches = getattr(self._anchor, "patches", None)  # tracker.refine.PatchCache
-        alt, ok = refine_positions(image1, anchor, image2, start, refine, patches)
-        ok &= np.linalg.norm(alt - points[rows], axis=1) > VELOCITY_START_MIN_PX
-        rows, alt, anchor = rows[ok], alt[ok], anchor[ok]
-        if not len(rows):
+        options = [current]  # (rows, 2) each: the tracker's position, then each start's
+        for start in starts:
+            polished = np.full_like(current, np.nan)
+            idx = np.flatnonzero(np.linalg.norm(current - start, axis=1) > OTHER_START_MIN_PX)
+            if len(idx):
+                pos, ok = refine_positions(image1, anchor[idx], image2, start[idx], refine, patches)
+                ok &= np.linalg.norm(pos - current[idx], axis=1) > OTHER_START_MIN_PX
+                polished[idx[ok]] = pos[ok]
+            options.append(polished)
+        candidates = np.stack(options)  # (S, rows, 2), NaN where a start gave nothing
+        scored = np.isfinite(candidates[..., 0])
+        scored[0] = scored[1:].any(axis=0)
+        if not scored[0].any():
             return points
+        s, r = np.nonzero(scored)
         window, iterations = refine.affine_window or refine.window, refine.affine_iterations
-        twice, both = np.tile(anchor, (2, 1)), np.concatenate([points[rows], alt])
-        score = affine_match_score(image1, twice, image2, both, window, iterations, patches)
-        better = score[len(rows) :] > score[: len(rows)]
+        score = np.full(scored.shape, -np.inf)
+        score[s, r] = affine_match_score(
+            image1, anchor[r], image2, candidates[s, r], window, iterations, patches
+        )
+        best = score.argmax(axis=0)  # the first of equals: the tracker's position wins ties
         points = points.copy()
-        points[rows[better]] = alt[better]
+        points[rows] = candidates[best, np.arange(len(rows))]
         return points
 
     def _border_fallback(
@@ -642,6 +680,16 @@ class Frontend:
         )
 
 
+def nearest_points(points: np.ndarray, k: int, with_self: bool) -> np.ndarray:
+    """Indices (N, k) of each of the ``points``' (N, 2; N > k) ``k`` nearest points, the
+    point itself among them or not."""
+    p = np.asarray(points, np.float32)
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+    if not with_self:
+        np.fill_diagonal(d2, np.inf)
+    return np.argpartition(d2, k, axis=1)[:, :k]
+
+
 def flow_outliers(
     points: np.ndarray, steps: np.ndarray, neighbours: int, threshold: float
 ) -> np.ndarray:
@@ -651,11 +699,19 @@ def flow_outliers(
     n = len(points)
     if n < neighbours + 2:
         return np.zeros(n, bool)
-    p = np.asarray(points, np.float32)
-    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
-    near = np.argpartition(d2, neighbours, axis=1)[:, : neighbours + 1]
+    near = nearest_points(points, neighbours + 1, with_self=True)
     median = np.median(np.asarray(steps, np.float32)[near], axis=1)
     return np.linalg.norm(steps - median, axis=1) > threshold
+
+
+def neighbour_flow(anchor: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Each track's ``anchor`` position (N, 2) moved by the median displacement from the
+    anchor to ``current`` of its NEIGHBOUR_START_K nearest other tracks (float32; NaN with
+    too few tracks)."""
+    if len(anchor) <= NEIGHBOUR_START_K:
+        return np.full((len(anchor), 2), np.nan, np.float32)
+    near = nearest_points(anchor, NEIGHBOUR_START_K, with_self=False)
+    return (anchor + np.median((current - anchor)[near], axis=1)).astype(np.float32)
 
 
 def _ms(t0: float) -> float:
