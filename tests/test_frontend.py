@@ -325,6 +325,21 @@ def test_flow_outliers_flags_a_jump_among_smooth_steps():
     assert not flow_outliers(pts[:9], jumped[:9], 8, 3.0).any()  # too few to judge
 
 
+def test_neighbour_flow_puts_a_wrong_match_where_its_neighbours_moved():
+    from vo_front.frontend import NEIGHBOUR_START_K, nearest_points, neighbour_flow
+
+    pts = np.array([[0, 0], [1, 0], [0, 2], [5, 5]], np.float32)
+    assert sorted(nearest_points(pts, 2, with_self=True)[0]) == [0, 1]
+    assert sorted(nearest_points(pts, 2, with_self=False)[0]) == [1, 2]
+    rng = np.random.default_rng(1)
+    anchor = rng.uniform([0, 0], [640, 480], (200, 2)).astype(np.float32)
+    current = anchor + np.float32([4.0, -3.0])
+    current[[7, 42]] += [6.0, 0.0]  # two wrong matches
+    moved = neighbour_flow(anchor, current)
+    np.testing.assert_allclose(moved, anchor + [4.0, -3.0], atol=1e-4)
+    assert np.isnan(neighbour_flow(anchor[:NEIGHBOUR_START_K], current[:NEIGHBOUR_START_K])).all()
+
+
 def test_frontend_ends_jumped_tracks_as_flow_outliers():
     """A track the tracker moves 6 px off its neighbours ends with reason flow_outlier."""
     from tracker.base import TrackOutput
