@@ -4,7 +4,7 @@
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
                             [--seed 0[,4,5 ...]] [--motion-prior] [--outlier-rescue]
                             [--border-band PX|off] [--no-velocity-start]
-                            [--no-neighbour-start]
+                            [--neighbour-start]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -74,7 +74,7 @@ def run_one(
     border_band: float | str | None = "default",
     outlier_rescue: bool = False,
     velocity_start: bool = True,
-    neighbour_start: bool = True,
+    neighbour_start: bool = False,
     ocl_threshold: float | None = None,
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
@@ -86,7 +86,7 @@ def run_one(
         + (["--motion-prior"] if motion_prior else [])
         + (["--outlier-rescue"] if outlier_rescue else [])
         + ([] if velocity_start else ["--no-velocity-start"])
-        + ([] if neighbour_start else ["--no-neighbour-start"])
+        + (["--neighbour-start"] if neighbour_start else [])
         + ["--ocl-threshold", str(cli.ocl_label(ocl_threshold))]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
         + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
@@ -253,10 +253,9 @@ def main(argv: list[str] | None = None) -> int:
         help="front-end without the velocity start (vo-front --no-velocity-start)",
     )
     p.add_argument(
-        "--no-neighbour-start",
-        dest="neighbour_start",
-        action="store_false",
-        help="front-end without the neighbour start (vo-front --no-neighbour-start)",
+        "--neighbour-start",
+        action="store_true",
+        help="front-end with the neighbour start (vo-front --neighbour-start; default off)",
     )
     p.add_argument(
         "--flow-outlier-px",

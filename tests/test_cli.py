@@ -272,13 +272,15 @@ def test_ocl_threshold_option_reaches_the_tracker(sequence, tmp_path, capsys):
         assert "'argmax'" in capsys.readouterr().err
 
 
-def test_velocity_start_option_reaches_the_frontend(sequence, tmp_path):
+def test_start_options_reach_the_frontend(sequence, tmp_path):
     args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for name, flags, expected in (
-        ("default", [], True),
-        ("off", ["--no-velocity-start"], False),
-        ("klt", ["--tracker", "klt"], False),  # chained, and no photometric polish
+    for name, flags, velocity, neighbour in (
+        ("default", [], True, False),
+        ("no_velocity", ["--no-velocity-start"], False, False),
+        ("neighbour", ["--neighbour-start"], True, True),
+        ("klt", ["--tracker", "klt", "--neighbour-start"], False, False),  # chained, no polish
     ):
         out = tmp_path / name
         assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["velocity_start"] is expected, name
+        m = json.loads((out / "metrics.json").read_text())
+        assert (m["velocity_start"], m["neighbour_start"]) == (velocity, neighbour), name

@@ -3,7 +3,7 @@
     vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
              [--motion-prior] [--outlier-rescue]
              [--flow-outlier-px PX] [--border-band PX|off] [--entry-band PX|off]
-             [--no-velocity-start] [--no-neighbour-start]
+             [--no-velocity-start] [--neighbour-start]
              [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
@@ -162,11 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
         "constant-velocity position (see FrontendConfig.velocity_start)",
     )
     p.add_argument(
-        "--no-neighbour-start",
-        dest="neighbour_start",
-        action="store_false",
-        help="learned tracker, anchored: do not also polish each track from where its "
-        "neighbours' flow puts it (see FrontendConfig.neighbour_start)",
+        "--neighbour-start",
+        action="store_true",
+        help="learned tracker, anchored: also polish each track from where its neighbours' "
+        "flow puts it (default off; see FrontendConfig.neighbour_start)",
     )
     p.add_argument(
         "--ocl-threshold",

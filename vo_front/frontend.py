@@ -161,10 +161,12 @@ class FrontendConfig:
     velocity_start: bool = True
     # neighbour start, beside the velocity start: the polish also starts from where the
     # median flow of a track's 8 nearest tracks (from the anchor) puts it, and the best of
-    # the three affine-warped matches wins. It reaches the wrong matches of tracks too young
-    # for a velocity and of jerky motion: on the 22 fast tuning runs the ATE fell by a
-    # geometric mean of 0.67x, on the 6 slow ones by 0.80x (docs/vo_changes.md)
-    neighbour_start: bool = True
+    # the three affine-warped matches wins. It reaches wrong matches of tracks too young for
+    # a velocity. Off: on the 22 fast tuning runs it took the ATE to 0.67x and on the 6 slow
+    # ones to 0.80x, but out of sample it moved the ATE only within the noise (fast 1.21x,
+    # slow 0.96x, real 0.97x), for +5-18 ms a frame; the tracks got longer (TUM 8.4 -> 8.7
+    # frames, KLT 8.6) and KITTI's ATE fell by 8 % (docs/vo_experiments.md)
+    neighbour_start: bool = False
 
 
 @dataclass
