@@ -259,7 +259,8 @@ class Initialisation:
             cfg.triangulation_parallax_deg,
         )
         good = tri.valid & rel.inliers
-        ray_angle = float(np.rad2deg(np.median(tri.parallax[rel.inliers & (tri.depth > 0)])))
+        in_front = tri.parallax[rel.inliers & (tri.depth > 0)]  # none: no parallax to judge
+        ray_angle = float(np.rad2deg(np.median(in_front))) if len(in_front) else 0.0
         if gate and not ray_angle >= cfg.init_min_parallax_deg:
             return (
                 f"initializing: too little parallax, median ray angle {ray_angle:.2f} deg"
