@@ -83,8 +83,8 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from vo_front.frontend import Frontend, FrontendConfig
     from vo_front.redetect import RedetectConfig
-    from vo_front.synthetic import SyntheticConfig, SyntheticScene, camera_path
-    from vo_front.synthetic.photometric import apply_photometric
+    from synthetic import SyntheticConfig, SyntheticScene, camera_path
+    from synthetic.photometric import apply_photometric
 
     cfg = SyntheticConfig(
         frames=args.frames,

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vo_front.synthetic import (
+from synthetic import (
     PROFILES,
     SequenceGroundTruth,
     SyntheticConfig,
@@ -35,7 +35,7 @@ from vo_front.synthetic import (
     render_pair,
     render_sequence_stats,
 )
-from vo_front.synthetic.photometric import apply_photometric
+from synthetic.photometric import apply_photometric
 
 PHOTOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "photos" / "bsds_train"
 

@@ -69,11 +69,11 @@ def make_frontend(
         if correct is None:
             return Frontend(camera, FrontendConfig(tracker=tracker))
         from tracker import create_tracker
-        from vo_front.synthetic.truth_tracker import CorrectedTracker
+        from tracker.truth import CorrectedTracker
 
         corrected = CorrectedTracker(create_tracker(tracker), seq_path, correct)
         return Frontend(camera, FrontendConfig(tracker=tracker), tracker=corrected)
-    from vo_front.synthetic.truth_tracker import TruthTracker
+    from tracker.truth import TruthTracker
 
     truth = TruthTracker(seq_path, noise_px=noise_px, drift=drift)
     return Frontend(camera, FrontendConfig(tracker="klt", anchored=False), tracker=truth)
@@ -91,7 +91,7 @@ def run(
     run's trajectory metrics (ATE after Sim(3) alignment, as ``vo-front`` reports them)."""
     from vo_front.outputs import compute_metrics
     from vo_front.sequences import open_sequence
-    from vo_front.synthetic.tracks import SequenceGroundTruth
+    from synthetic.tracks import SequenceGroundTruth
 
     seq = open_sequence(seq_path)
     truth = SequenceGroundTruth(seq_path)

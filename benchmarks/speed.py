@@ -72,7 +72,7 @@ def render_cached(
     cache: Path, frames: int, width: int, height: int, profile: str, seed: int
 ) -> Path:
     """Render (or reuse) the benchmark sequence; returns its folder (TUM layout)."""
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     path = cache / f"{profile}_{frames}f_{width}x{height}_s{seed}"
     if (path / "rgb.txt").is_file() and (path / "groundtruth.txt").is_file():

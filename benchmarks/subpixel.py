@@ -53,7 +53,7 @@ def measure(seq_path: Path, anchors: list[int], gaps: list[int]) -> dict:
     from tracker.refine import RefineConfig, refine_positions
     from tracker.registry import create_tracker
     from vo_front.sequences import open_sequence
-    from vo_front.synthetic.tracks import SequenceGroundTruth
+    from synthetic.tracks import SequenceGroundTruth
 
     truth, seq = SequenceGroundTruth(seq_path), open_sequence(seq_path)
     tracker = create_tracker("transformer", photometric_refine=False)

@@ -58,7 +58,7 @@ def measure(seq_path: Path, tracker: str, frames: int, every: int, border_band) 
     from tracker.base import edge_distance
     from vo_front.frontend import Frontend, FrontendConfig
     from vo_front.sequences import open_sequence
-    from vo_front.synthetic.tracks import SequenceGroundTruth
+    from synthetic.tracks import SequenceGroundTruth
 
     seq, truth = open_sequence(seq_path), SequenceGroundTruth(seq_path)
     cam = seq.camera

@@ -50,7 +50,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def render_cached(cache: Path, profile: str, frames: int, size: tuple[int, int], seed: int) -> Path:
     """Render (or reuse) one synthetic sequence; returns its folder."""
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     w, h = size
     path = cache / f"{profile}_{frames}f_{w}x{h}_s{seed}"

@@ -23,7 +23,7 @@ GT_KEYS = ("ate_rmse", "rpe_trans", "rpe_rot_deg", "path_length")
 
 @pytest.fixture(scope="module")
 def sequence(tmp_path_factory):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     out = tmp_path_factory.mktemp("cli") / "seq"
     cfg = SyntheticConfig(frames=24, width=240, height=180, profile="forward", seed=1)

@@ -169,7 +169,7 @@ def test_history_is_bounded():
 
 @pytest.fixture(scope="module")
 def forward_sequence(tmp_path_factory):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     out = tmp_path_factory.mktemp("forward") / "seq"
     cfg = SyntheticConfig(frames=40, width=320, height=240, profile="forward", seed=0)
@@ -223,7 +223,7 @@ def test_learned_tracker_runs_through_the_same_path(forward_sequence):
 
 def test_sudden_cut_loses_tracks_then_recovers(forward_sequence, tmp_path):
     from vo_front.sequences import open_sequence
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     a = open_sequence(forward_sequence)
     other = SyntheticConfig(frames=24, width=320, height=240, profile="forward", seed=5)

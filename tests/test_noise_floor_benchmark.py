@@ -50,7 +50,7 @@ def test_perturbed_odometry_adds_noise_and_restores_update(monkeypatch):
 
 
 def test_run_on_a_rendered_sequence(tmp_path, capsys):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq = render_sequence(
         tmp_path / "fast_20f_240x180_s0",

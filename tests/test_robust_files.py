@@ -25,7 +25,7 @@ N = 10  # frames per generated sequence
 @pytest.fixture(scope="module")
 def rendered():
     """(camera, BGR frames, poses) of a short 160x120 forward sequence, rendered in memory."""
-    from vo_front.synthetic import SyntheticConfig, SyntheticScene, camera_path
+    from synthetic import SyntheticConfig, SyntheticScene, camera_path
 
     cfg = SyntheticConfig(frames=N, width=160, height=120, profile="forward", seed=3)
     scene = SyntheticScene.from_config(cfg)

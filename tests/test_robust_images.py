@@ -26,7 +26,7 @@ RECOVER_WITHIN = 25  # frames after the bad spell by which tracking must be back
 @pytest.fixture(scope="module")
 def world():
     """Scene, camera path poses (90 frames, 30 Hz, forward profile) and a grey renderer."""
-    from vo_front.synthetic import SyntheticConfig, SyntheticScene, camera_path
+    from synthetic import SyntheticConfig, SyntheticScene, camera_path
 
     cfg = SyntheticConfig(frames=90, width=W, height=H, profile="forward", seed=3)
     scene = SyntheticScene.from_config(cfg)

@@ -23,13 +23,13 @@ FPS = 30.0
 
 @pytest.fixture(scope="module")
 def scene():
-    from vo_front.synthetic import SyntheticConfig, SyntheticScene
+    from synthetic import SyntheticConfig, SyntheticScene
 
     return SyntheticScene.from_config(SyntheticConfig(width=160, height=120, seed=3))
 
 
 def path(profile: str, frames: int) -> np.ndarray:
-    from vo_front.synthetic import SyntheticConfig, camera_path
+    from synthetic import SyntheticConfig, camera_path
 
     cfg = SyntheticConfig(frames=frames, width=160, height=120, profile=profile, seed=3)
     return camera_path(cfg).poses(np.arange(frames) / FPS)
@@ -37,7 +37,7 @@ def path(profile: str, frames: int) -> np.ndarray:
 
 def noisy(bgr: np.ndarray, i: int) -> np.ndarray:
     """Grey frame with the renderer's sensor noise (sigma 1 grey level, seeded by i)."""
-    from vo_front.synthetic.photometric import apply_photometric
+    from synthetic.photometric import apply_photometric
 
     out = apply_photometric(bgr, 1.0, 1.0, np.random.default_rng(i))
     return cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
@@ -107,7 +107,7 @@ def test_stationary_after_motion_200_frames_no_drift(scene):
 
 # --- pure rotation -----------------------------------------------------------------------
 def test_pure_rotation_invents_no_translation(scene):
-    from vo_front.synthetic import SyntheticScene, make_camera
+    from synthetic import SyntheticScene, make_camera
 
     big = SyntheticScene(scene.planes, make_camera(320, 240), scene.boxes)  # same room
     poses = path("rotation", 100)

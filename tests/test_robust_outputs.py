@@ -33,7 +33,7 @@ N = 40
 
 @pytest.fixture(scope="module")
 def sequence(tmp_path_factory):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     out = tmp_path_factory.mktemp("outputs") / "seq"
     cfg = SyntheticConfig(frames=N, width=160, height=120, profile="forward", seed=1)
@@ -239,7 +239,7 @@ def test_disk_full_is_a_one_line_error(sequence, tmp_path, monkeypatch, capsys):
 
 # --- what the recording says ---------------------------------------------------------------
 def test_tracking_loss_and_recovery_are_in_the_recording(tmp_path):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     # forward motion at 160x120 builds parallax slowly: KLT's new map after the spell needs
     # ~27 frames to reach the 1.5 deg ray angle, so this sequence is longer than N

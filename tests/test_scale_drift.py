@@ -31,7 +31,7 @@ def test_depth_ratio_is_estimated_over_true_depth():
 
 
 def test_run_on_a_rendered_sequence(tmp_path, capsys):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq = render_sequence(
         tmp_path / "seq", SyntheticConfig(frames=20, width=240, height=180, profile="forward")
@@ -53,7 +53,7 @@ def test_a_sequence_without_depth_is_a_clear_error(tmp_path, capsys):
 
 
 def test_truth_tracker_run_reports_the_odometry_alone(tmp_path, capsys):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq = render_sequence(
         tmp_path / "seq", SyntheticConfig(frames=20, width=240, height=180, profile="forward")

@@ -11,7 +11,7 @@ import subpixel  # noqa: E402
 
 
 def test_polish_lowers_the_error_on_a_rendered_sequence(tmp_path, capsys):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq = render_sequence(
         tmp_path / "seq", SyntheticConfig(frames=8, width=240, height=180, profile="handheld")

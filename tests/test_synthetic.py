@@ -1,4 +1,4 @@
-"""Tests of the textured-room renderer (vo_front.synthetic): geometry, GT tracks, files."""
+"""Tests of the textured-room renderer (synthetic): geometry, GT tracks, files."""
 
 from __future__ import annotations
 
@@ -8,20 +8,20 @@ import cv2
 import numpy as np
 import pytest
 
-from vo_front.errors import SequenceError
-from vo_front.synthetic import (
+from synthetic import (
     CameraPath,
     SequenceGroundTruth,
     SyntheticConfig,
     SyntheticConfigError,
+    SyntheticFileError,
     SyntheticScene,
     gt_tracks,
     render_pair,
     render_sequence,
 )
-from vo_front.synthetic.__main__ import main as cli_main
-from vo_front.synthetic.raster import raycast
-from vo_front.synthetic.trajectory_profiles import rotation_ypr
+from synthetic.__main__ import main as cli_main
+from synthetic.raster import raycast
+from synthetic.trajectory_profiles import rotation_ypr
 
 W, H = 160, 120
 SMALL = dict(width=W, height=H, texel_size=0.02)  # coarse textures: fast scene builds
@@ -243,7 +243,7 @@ def test_files_on_disk(sequence):
 
 def test_render_sequence_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(SequenceError, match="not empty"):
+    with pytest.raises(SyntheticFileError, match="not empty"):
         render_sequence(tmp_path, SyntheticConfig(frames=1, **SMALL))
 
 
@@ -271,10 +271,10 @@ def test_bad_settings_raise_clear_errors(tmp_path):
         SyntheticConfig(profile="nope").validate()
     with pytest.raises(SyntheticConfigError, match="frames"):
         SyntheticConfig(frames=0).validate()
-    with pytest.raises(SequenceError, match="does not exist"):
+    with pytest.raises(SyntheticFileError, match="does not exist"):
         SyntheticScene.build(textures=tmp_path / "missing", **SMALL)
     (tmp_path / "empty").mkdir()
-    with pytest.raises(SequenceError, match="no images"):
+    with pytest.raises(SyntheticFileError, match="no images"):
         SyntheticScene.build(textures=tmp_path / "empty", **SMALL)
 
 
@@ -370,5 +370,5 @@ def test_textures_from_several_folders(tmp_path):
     scene = SyntheticScene.build(seed=1, textures=folders, num_boxes=1, **SMALL)
     image, depth = scene.render(_pose([1.9, 0.0, 0.0]))
     assert image.std() > 10 and np.all(np.isfinite(depth))
-    with pytest.raises(SequenceError, match="does not exist"):
+    with pytest.raises(SyntheticFileError, match="does not exist"):
         SyntheticScene.build(textures=[folders[0], tmp_path / "missing"], **SMALL)

@@ -15,7 +15,7 @@ from vo_front.tracks import EndReason  # noqa: E402
 
 
 def test_tracks_are_scored_against_the_rendered_truth(tmp_path, capsys):
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq = render_sequence(
         tmp_path / "seq", SyntheticConfig(frames=10, width=240, height=180, profile="handheld")

@@ -7,13 +7,14 @@ import pytest
 
 from geometry.metrics import ate_rmse, path_length
 from geometry.trajectory import Trajectory
+from synthetic import SyntheticConfig, render_sequence
+from synthetic.tracks import SequenceGroundTruth
 from tracker.base import TrackStatus
 from tracker.errors import TrackerInputError
-from vo_front.frontend import Frontend, FrontendConfig
+from tracker.truth import TruthTracker
+from vo_front.config import VOConfig
+from vo_front.frontend import Frontend
 from vo_front.sequences import open_sequence
-from vo_front.synthetic import SyntheticConfig, render_sequence
-from vo_front.synthetic.tracks import SequenceGroundTruth
-from vo_front.synthetic.truth_tracker import TruthTracker
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +60,8 @@ def test_noise_is_white_or_a_random_walk(rendered, drift):
 
 def test_odometry_on_exact_tracks_is_exact(rendered):
     seq = open_sequence(rendered)
-    frontend = Frontend(
-        seq.camera, FrontendConfig(tracker="klt", anchored=False), tracker=TruthTracker(rendered)
-    )
+    config = VOConfig().override(["tracker.name=klt", "frontend.anchored=false"])
+    frontend = Frontend(seq.camera, config, tracker=TruthTracker(rendered))
     stamps = [frontend.process(seq[i].image, seq[i].timestamp).timestamp for i in range(len(seq))]
     assert len(stamps) == len(seq)
     gt = Trajectory(np.asarray(stamps), np.stack([seq[i].gt_pose for i in range(len(seq))]))
@@ -84,7 +84,7 @@ def test_corrected_tracker_replaces_the_positions_it_is_told_to(rendered, correc
     everywhere, "wrong" only where the error is above wrong_px, "small" only below."""
     from tracker import create_tracker
     from tracker.base import TrackOutput
-    from vo_front.synthetic.truth_tracker import CorrectedTracker
+    from tracker.truth import CorrectedTracker
 
     klt = create_tracker("klt")
     plant = klt.track

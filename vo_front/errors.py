@@ -1,5 +1,9 @@
-"""The exceptions vo_front raises on purpose. Each names the file and the fix."""
+"""The exceptions vo_front raises on purpose. Each names the file and the fix.
 
+The tracker's and the renderer's own errors are re-exported: every error imports from here.
+"""
+
+from synthetic.errors import SyntheticConfigError, SyntheticError, SyntheticFileError
 from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 
 
@@ -19,16 +23,14 @@ class GroundTruthError(VoFrontError, ValueError):
     """A ground-truth file is malformed or does not cover the frames."""
 
 
-class SyntheticConfigError(VoFrontError, ValueError):
-    """A renderer setting or argument is invalid (names it and the fix)."""
-
-
 __all__ = [
     "CalibrationError",
     "CheckpointError",
     "GroundTruthError",
     "SequenceError",
     "SyntheticConfigError",
+    "SyntheticError",
+    "SyntheticFileError",
     "TrackerError",
     "TrackerInputError",
     "VoFrontError",

@@ -1,4 +1,4 @@
-"""Pairs from the textured-room renderer (``vo_front.synthetic.render_pair``).
+"""Pairs from the textured-room renderer (``synthetic.render_pair``).
 
 Two views of a random room of textured planes and boxes along a camera path: real
 parallax and true depth occlusions. Positions and visibility come from the renderer's
@@ -42,10 +42,10 @@ class RenderedMaker:
 
     def __init__(self, config: PairConfig, split: str, seed: int = 0) -> None:
         try:
-            from vo_front.synthetic import render_pair
+            from synthetic import render_pair
         except ImportError as exc:  # pragma: no cover - the renderer ships with the package
             raise DataError(
-                f'make_pair_dataset("rendered", ...) needs vo_front.synthetic ({exc}); '
+                f'make_pair_dataset("rendered", ...) needs the synthetic package ({exc}); '
                 "install the vo-front package or use kind 'homography' / 'primitives'."
             ) from exc
         self._render = render_pair

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vo_front.errors import SequenceError
+from synthetic.errors import SyntheticFileError
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -118,22 +118,22 @@ TextureSource = str | Path | Sequence[str | Path]
 
 def find_photos(folders: TextureSource) -> list[Path]:
     """Sorted image files directly inside ``folders`` (one folder or several, in order);
-    SequenceError if a folder is missing or holds no images."""
+    SyntheticFileError if a folder is missing or holds no images."""
     paths = [folders] if isinstance(folders, (str, Path)) else list(folders)
     if not paths:
-        raise SequenceError("textures: an empty list of folders; pass at least one folder")
+        raise SyntheticFileError("textures: an empty list of folders; pass at least one folder")
     files: list[Path] = []
     for folder in paths:
         p = Path(folder)
         if not p.is_dir():
-            raise SequenceError(
+            raise SyntheticFileError(
                 f"textures folder {str(p)!r} does not exist or is not a directory; pass a "
                 "folder of photos (e.g. ../shared/data/photos/bsds_train) or omit it for "
                 "procedural textures"
             )
         found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
         if not found:
-            raise SequenceError(
+            raise SyntheticFileError(
                 f"textures folder {str(p)!r} holds no images ({', '.join(IMAGE_SUFFIXES)}); "
                 "pass a folder of photos or omit it for procedural textures"
             )
@@ -145,7 +145,9 @@ def load_photo(path: Path, rng: np.random.Generator, width: int, height: int) ->
     """Read a photo, take a random crop of the target aspect, random flip, resize (BGR uint8)."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise SequenceError(f"texture image {str(path)!r} cannot be read; remove or replace it")
+        raise SyntheticFileError(
+            f"texture image {str(path)!r} cannot be read; remove or replace it"
+        )
     ih, iw = img.shape[:2]
     aspect = width / height
     cw, ch = (iw, int(round(iw / aspect))) if iw / ih < aspect else (int(round(ih * aspect)), ih)

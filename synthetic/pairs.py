@@ -15,11 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vo_front.synthetic.config import PROFILES, SyntheticConfigError
-from vo_front.synthetic.photometric import apply_photometric
-from vo_front.synthetic.scene import SyntheticScene
-from vo_front.synthetic.textures import TextureSource
-from vo_front.synthetic.trajectory_profiles import CameraPath
+from synthetic.config import PROFILES
+from synthetic.errors import SyntheticConfigError
+from synthetic.photometric import apply_photometric
+from synthetic.scene import SyntheticScene
+from synthetic.textures import TextureSource
+from synthetic.trajectory_profiles import CameraPath
 
 __all__ = ["PAIR_PROFILES", "RenderedPair", "render_pair"]
 

@@ -23,24 +23,25 @@ import numpy as np
 import yaml
 
 from geometry.trajectory import Trajectory, write_tum
-from vo_front.errors import SequenceError
-from vo_front.synthetic.config import SyntheticConfig
-from vo_front.synthetic.photometric import ExposureCurve, apply_photometric, average_frames
-from vo_front.synthetic.scene import SyntheticScene
-from vo_front.synthetic.tracks import DEPTH_SCALE
-from vo_front.synthetic.trajectory_profiles import camera_path, path_stats
+from synthetic.config import SyntheticConfig
+from synthetic.errors import SyntheticFileError
+from synthetic.photometric import ExposureCurve, apply_photometric, average_frames
+from synthetic.scene import SyntheticScene
+from synthetic.tracks import DEPTH_SCALE
+from synthetic.trajectory_profiles import camera_path, path_stats
 
 __all__ = ["render_sequence", "render_sequence_stats"]
 
-_OURS = ("rgb.txt", "depth.txt", "groundtruth.txt", "camera.yaml", "exposure.txt")
+# the generator tag in synthetic.yaml (the older package path: renders stay byte-identical)
+GENERATOR = "vo_front.synthetic"
 
 
 def _prepare(out: Path) -> None:
     if out.exists() and not out.is_dir():
-        raise SequenceError(f"output path {str(out)!r} is a file; pass a folder")
+        raise SyntheticFileError(f"output path {str(out)!r} is a file; pass a folder")
     if out.is_dir() and any(out.iterdir()):
         if not (out / "synthetic.yaml").is_file():
-            raise SequenceError(
+            raise SyntheticFileError(
                 f"output folder {str(out)!r} is not empty and holds no synthetic sequence; "
                 "pass an empty or new folder (an earlier render there is replaced)"
             )
@@ -64,7 +65,7 @@ _PNG_DEPTH = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 def _write_png(path: Path, image: np.ndarray) -> None:
     params = _PNG_DEPTH if image.dtype == np.uint16 else _PNG_RGB
     if not cv2.imwrite(str(path), image, params):
-        raise SequenceError(f"cannot write {path}; check the folder is writable and has space")
+        raise SyntheticFileError(f"cannot write {path}; check the folder is writable and has space")
 
 
 def _depth_u16(depth: np.ndarray) -> np.ndarray:
@@ -106,7 +107,7 @@ def render_sequence_stats(
     path = camera_path(c)
     t_scene = time.perf_counter() - t_start
     _prepare(out)
-    (out / "synthetic.yaml").write_text("generator: vo_front.synthetic\nstatus: incomplete\n")
+    (out / "synthetic.yaml").write_text(f"generator: {GENERATOR}\nstatus: incomplete\n")
     times = np.arange(c.frames) / c.fps
     stamps = c.start_time + times
     names = [f"{s:.6f}.png" for s in stamps]
@@ -164,7 +165,7 @@ def render_sequence_stats(
     if tex is not None:
         cfg["textures"] = str(tex) if isinstance(tex, (str, Path)) else [str(t) for t in tex]
     meta = {
-        "generator": "vo_front.synthetic",
+        "generator": GENERATOR,
         "config": cfg,
         "depth_scale": DEPTH_SCALE,
         "boxes": [{k: float(v) for k, v in dataclasses.asdict(b).items()} for b in scene.boxes],

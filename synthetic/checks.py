@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vo_front.synthetic.config import SyntheticConfigError
+from synthetic.errors import SyntheticConfigError
 
 __all__ = ["as_points", "as_pose"]
 

@@ -15,10 +15,11 @@ import cv2
 import numpy as np
 
 from geometry.camera import PinholeCamera
-from vo_front.synthetic.checks import as_points, as_pose
-from vo_front.synthetic.config import SyntheticConfig, SyntheticConfigError
-from vo_front.synthetic.raster import NEAR, PlaneSet, RenderBuffers, raycast, render_planes
-from vo_front.synthetic.textures import (
+from synthetic.checks import as_points, as_pose
+from synthetic.config import SyntheticConfig
+from synthetic.errors import SyntheticConfigError
+from synthetic.raster import NEAR, PlaneSet, RenderBuffers, raycast, render_planes
+from synthetic.textures import (
     TextureSource,
     find_photos,
     mip_pyramid,

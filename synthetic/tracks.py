@@ -23,9 +23,8 @@ import yaml
 
 from geometry.camera import camera_from_dict
 from geometry.trajectory import read_tum
-from vo_front.errors import CalibrationError, GroundTruthError, SequenceError
-from vo_front.synthetic.checks import as_points, as_pose
-from vo_front.synthetic.config import SyntheticConfigError
+from synthetic.checks import as_points, as_pose
+from synthetic.errors import SyntheticConfigError, SyntheticFileError
 
 __all__ = ["DEPTH_SCALE", "SequenceGroundTruth", "gt_tracks", "load_depth", "sample_depth"]
 
@@ -37,7 +36,7 @@ def load_depth(path: str | Path) -> np.ndarray:
     """Read a uint16 depth PNG -> float32 metres, inf where 0 (no depth)."""
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
-        raise SequenceError(
+        raise SyntheticFileError(
             f"depth image {str(path)!r} is missing or not a single-channel 16-bit PNG; "
             "re-render the sequence with write_depth=True"
         )
@@ -128,11 +127,13 @@ def _read_list(path: Path) -> list[tuple[float, str]]:
             continue
         parts = line.split()
         if len(parts) < 2:
-            raise SequenceError(f"{path}:{lineno}: expected 'timestamp filename', got {line!r}")
+            raise SyntheticFileError(
+                f"{path}:{lineno}: expected 'timestamp filename', got {line!r}"
+            )
         try:
             rows.append((float(parts[0]), parts[1]))
         except ValueError as e:
-            raise SequenceError(f"{path}:{lineno}: bad timestamp {parts[0]!r}") from e
+            raise SyntheticFileError(f"{path}:{lineno}: bad timestamp {parts[0]!r}") from e
     return rows
 
 
@@ -147,14 +148,14 @@ class SequenceGroundTruth:
         self.path = Path(path)
         cam_file = self.path / "camera.yaml"
         if not cam_file.is_file():
-            raise CalibrationError(f"{cam_file} is missing; is {self.path} a rendered sequence?")
+            raise SyntheticFileError(f"{cam_file} is missing; is {self.path} a rendered sequence?")
         try:
             self.camera = camera_from_dict(yaml.safe_load(cam_file.read_text()))
         except (ValueError, yaml.YAMLError) as e:
-            raise CalibrationError(f"{cam_file}: {e}") from e
+            raise SyntheticFileError(f"{cam_file}: {e}") from e
         depth_list = self.path / "depth.txt"
         if not depth_list.is_file():
-            raise SequenceError(
+            raise SyntheticFileError(
                 f"{depth_list} is missing: GT tracks need depth maps; re-render the sequence "
                 "with write_depth=True (the default)"
             )
@@ -163,12 +164,12 @@ class SequenceGroundTruth:
         try:
             traj = read_tum(gt_file)
         except (ValueError, OSError) as e:
-            raise GroundTruthError(f"{gt_file}: {e}") from e
+            raise SyntheticFileError(f"{gt_file}: {e}") from e
         stamps = np.array([t for t, _ in self._depth])
         idx = np.searchsorted(traj.timestamps, stamps)
         idx = np.clip(idx, 0, len(traj) - 1)
         if len(traj) < len(stamps) or np.any(np.abs(traj.timestamps[idx] - stamps) > 1e-6):
-            raise GroundTruthError(
+            raise SyntheticFileError(
                 f"{gt_file} does not hold a pose for every depth frame of {depth_list}; "
                 "re-render the sequence"
             )

@@ -4,9 +4,9 @@ Running the front-end on it separates the odometry's error from the tracker's: w
 tracks the odometry alone is measured; with ``noise_px`` it shows how the odometry reacts
 to track noise of a known kind and size::
 
-    from vo_front.synthetic.truth_tracker import TruthTracker
-    frontend = Frontend(seq.camera, FrontendConfig(tracker="klt", anchored=False),
-                        tracker=TruthTracker("seq/", noise_px=0.3, drift=True))
+    from tracker.truth import TruthTracker
+    cfg = VOConfig().override(["frontend.anchored=false"])
+    frontend = Frontend(seq.camera, cfg, tracker=TruthTracker("seq/", noise_px=0.3, drift=True))
 
 Frames must be passed to ``prepare`` in sequence order, starting at frame 0 (the front-end
 does this). New points are Shi-Tomasi corners, as for KLT.
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from synthetic.tracks import SequenceGroundTruth
 from tracker.base import TrackOutput, TrackStatus, check_points, inside_image
 from tracker.errors import TrackerInputError
 from tracker.klt import KLTFeatures, KLTTracker
-from vo_front.synthetic.tracks import SequenceGroundTruth
 
 __all__ = ["CorrectedTracker", "TruthTracker"]
 

@@ -18,7 +18,8 @@ from functools import lru_cache
 import numpy as np
 
 from geometry.so3 import make_pose
-from vo_front.synthetic.config import PROFILES, SyntheticConfig, SyntheticConfigError
+from synthetic.config import PROFILES, SyntheticConfig
+from synthetic.errors import SyntheticConfigError
 
 __all__ = ["CameraPath", "camera_path", "path_stats", "rotation_ypr"]
 

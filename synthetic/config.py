@@ -7,9 +7,9 @@ import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
-from vo_front.errors import SyntheticConfigError
+from synthetic.errors import SyntheticConfigError
 
-__all__ = ["PROFILES", "SyntheticConfig", "SyntheticConfigError"]
+__all__ = ["PROFILES", "SyntheticConfig"]
 
 # name -> (speed m/s, rotation rate deg/s (RMS), exposure variation (log-gain amplitude), help)
 PROFILES: dict[str, tuple[float, float, float, str]] = {

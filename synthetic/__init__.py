@@ -4,22 +4,23 @@ A room of textured planes (walls, floor, ceiling, boxes) rendered with a
 per-pixel z-buffer along smooth camera paths; TUM-layout output with poses,
 depth maps and ground-truth point tracks. See docs/synthetic.md.
 
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
     path = render_sequence("out/", SyntheticConfig(frames=100, profile="fast"))
 """
 
-from vo_front.synthetic.config import PROFILES, SyntheticConfig, SyntheticConfigError
-from vo_front.synthetic.pairs import PAIR_PROFILES, RenderedPair, render_pair
-from vo_front.synthetic.scene import SyntheticScene, make_camera
-from vo_front.synthetic.sequence import render_sequence, render_sequence_stats
-from vo_front.synthetic.tracks import (
+from synthetic.config import PROFILES, SyntheticConfig
+from synthetic.errors import SyntheticConfigError, SyntheticError, SyntheticFileError
+from synthetic.pairs import PAIR_PROFILES, RenderedPair, render_pair
+from synthetic.scene import SyntheticScene, make_camera
+from synthetic.sequence import render_sequence, render_sequence_stats
+from synthetic.tracks import (
     DEPTH_SCALE,
     SequenceGroundTruth,
     gt_tracks,
     load_depth,
     sample_depth,
 )
-from vo_front.synthetic.trajectory_profiles import CameraPath, camera_path, path_stats
+from synthetic.trajectory_profiles import CameraPath, camera_path, path_stats
 
 __all__ = [
     "DEPTH_SCALE",
@@ -30,6 +31,8 @@ __all__ = [
     "SequenceGroundTruth",
     "SyntheticConfig",
     "SyntheticConfigError",
+    "SyntheticError",
+    "SyntheticFileError",
     "SyntheticScene",
     "camera_path",
     "gt_tracks",

@@ -1,13 +1,13 @@
-"""``python -m vo_front.synthetic --out DIR``: render one synthetic sequence."""
+"""``python -m synthetic --out DIR``: render one synthetic sequence."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from vo_front.errors import VoFrontError
-from vo_front.synthetic.config import PROFILES, SyntheticConfig
-from vo_front.synthetic.sequence import render_sequence_stats
+from synthetic.config import PROFILES, SyntheticConfig
+from synthetic.errors import SyntheticError
+from synthetic.sequence import render_sequence_stats
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,7 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
         for name, (s, r, _, h) in PROFILES.items()
     )
     p = argparse.ArgumentParser(
-        prog="python -m vo_front.synthetic",
+        prog="python -m synthetic",
         description="Render a textured-room sequence with exact ground truth (TUM layout: "
         "rgb/, depth/, rgb.txt, depth.txt, groundtruth.txt, camera.yaml).",
         epilog="profiles:\n" + profiles,
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         out, s = render_sequence_stats(args.out, config, progress=True)
-    except VoFrontError as e:
+    except SyntheticError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(
