@@ -1,6 +1,7 @@
-"""Smoother settings, and a gtsam fixed-lag smoother over keyframe poses and the landmarks
-they observe (the alternative to the default sliding-window bundle adjustment of
-:mod:`geometry.window_ba`; :func:`make_smoother` builds the one the settings name).
+"""A gtsam fixed-lag smoother over keyframe poses and the landmarks they observe (the
+alternative to the default sliding-window bundle adjustment of :mod:`geometry.window_ba`),
+:func:`make_smoother`, which builds the one the settings name, and :func:`bundle_adjust`.
+The settings, :class:`SmootherConfig`, live in :mod:`geometry.smoother_config`.
 
 Variables are keyframe poses ``x<k>`` (``world_T_camera``) and landmarks ``l<id>`` (world
 points); each observation is a ``GenericProjectionFactorCal3_S2`` with a robust (Huber or
@@ -16,48 +17,13 @@ landmarks that are gone are ignored (see :meth:`KeyframeSmoother.has_landmark`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import gtsam
 import numpy as np
 
+from geometry.smoother_config import SmootherConfig, landmark_key, pixel_noise, pose_key
+from geometry.window_ba import WindowBundleAdjuster
+
 __all__ = ["KeyframeSmoother", "SmootherConfig", "bundle_adjust", "make_smoother"]
-
-
-@dataclass
-class SmootherConfig:
-    """Settings of :class:`KeyframeSmoother`."""
-
-    lag_keyframes: int = 12  # keyframes kept in the optimisation window
-    # "window" backend: keyframes before the window kept, held at their poses; their
-    # observations of the window's landmarks still constrain them (long tracks: long baselines)
-    held_keyframes: int = 12
-    pixel_sigma: float = 1.0  # observation noise, px
-    # "cauchy" | "huber" | "none". Cauchy (commit after 4b50e30): the learned tracker's
-    # wrong matches pass the geometric checks, and Cauchy gives them less weight than Huber;
-    # tuning seeds (ATE % of path, fast 1/2/3/6/7/8 + handheld 1/2 + illumination 1/2):
-    # learned better on 9 of 10 (the other equal), KLT on 6 of 10
-    robust: str = "cauchy"
-    robust_k: float = 1.5  # kernel width in sigmas
-    prior_sigma: float = 1e-4  # first-keyframe prior (rad and map units)
-    scale_sigma: float = 1e-3  # first-baseline range factor, map units
-    odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
-    odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
-    iterations: int = 10  # Levenberg-Marquardt iterations per update, at most
-    # "window": sliding-window bundle adjustment (geometry.window_ba, the default: no marginal
-    # factors, so no scale locked in by early linearisation); fixed-lag smoothers:
-    # "batch": BatchFixedLagSmoother (Levenberg-Marquardt: robust to weak landmarks); "isam2":
-    # IncrementalFixedLagSmoother (measured similar accuracy to batch, ~30 % faster)
-    backend: str = "window"
-    # fixed-lag backends: weak prior on each new landmark, sigma = this x its distance to the
-    # first camera seeing it: keeps a landmark that drifts behind a camera (its projection
-    # factors then give no information) from making the marginalisation indeterminate
-    landmark_prior_scale: float = 1.0
-    # True: a landmark is marginalised with the oldest keyframe that observes it, so marginal
-    # factors connect poses only (cheap). False: it lives while observed, which fills the
-    # marginal of every dropped keyframe densely with landmarks (measured 100 -> 600 ms per
-    # update at 8 keyframes x 350 landmarks).
-    marginalize_landmarks_early: bool = True
 
 
 def make_smoother(focal: float, config: SmootherConfig | None = None):
@@ -65,32 +31,8 @@ def make_smoother(focal: float, config: SmootherConfig | None = None):
     for ``"window"``, else a :class:`KeyframeSmoother`; both have the same interface."""
     config = config or SmootherConfig()
     if config.backend == "window":
-        from geometry.window_ba import WindowBundleAdjuster  # it imports this module
-
         return WindowBundleAdjuster(focal, config)
     return KeyframeSmoother(focal, config)
-
-
-def pixel_noise(cfg: SmootherConfig):
-    """Observation noise of a projection factor: ``pixel_sigma``, robust as ``cfg.robust``."""
-    base = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma)
-    if cfg.robust == "none":
-        return base
-    kernels = {
-        "huber": gtsam.noiseModel.mEstimator.Huber,
-        "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
-    }
-    if cfg.robust not in kernels:
-        raise ValueError(f"robust must be 'huber', 'cauchy' or 'none', got {cfg.robust!r}")
-    return gtsam.noiseModel.Robust.Create(kernels[cfg.robust].Create(cfg.robust_k), base)
-
-
-def _X(k: int) -> int:
-    return gtsam.symbol("x", int(k))
-
-
-def _L(i: int) -> int:
-    return gtsam.symbol("l", int(i))
 
 
 class KeyframeSmoother:
@@ -153,7 +95,7 @@ class KeyframeSmoother:
 
     def pose(self, key: int) -> np.ndarray | None:
         if key in self._kf_live:
-            return self._estimate.atPose3(_X(key)).matrix()
+            return self._estimate.atPose3(pose_key(key)).matrix()
         return self._kf_pending.get(key)
 
     def stats(self) -> dict[str, int]:
@@ -166,14 +108,14 @@ class KeyframeSmoother:
 
     def keyframe_poses(self) -> dict[int, np.ndarray]:
         """Smoothed ``world_T_camera`` of every keyframe in the window."""
-        return {k: self._estimate.atPose3(_X(k)).matrix() for k in self._kf_live}
+        return {k: self._estimate.atPose3(pose_key(k)).matrix() for k in self._kf_live}
 
     def landmarks(self) -> dict[int, np.ndarray]:
         """Smoothed world point of every landmark in the window."""
         return {i: np.asarray(self._estimate.atPoint3(self._lkey(i))) for i in self._lm_live}
 
     def _lkey(self, lid: int) -> int:
-        return _L(self._lm_sym[lid])
+        return landmark_key(self._lm_sym[lid])
 
     # ------------------------------------------------------------------ building
     def add_keyframe(
@@ -197,12 +139,12 @@ class KeyframeSmoother:
         if self.has_keyframe(key):
             raise ValueError(f"keyframe {key} was already added")
         P = gtsam.Pose3(pose)
-        self._values.insert(_X(key), P)
-        self._stamps[_X(key)] = float(key)
+        self._values.insert(pose_key(key), P)
+        self._stamps[pose_key(key)] = float(key)
         self._kf_pending[key] = pose
         if prior:
             noise = gtsam.noiseModel.Isotropic.Sigma(6, cfg.prior_sigma)
-            self._graph.add(gtsam.PriorFactorPose3(_X(key), P, noise))
+            self._graph.add(gtsam.PriorFactorPose3(pose_key(key), P, noise))
         for other, kind in ((scale_from, "scale"), (odometry_from, "odometry")):
             if other is None:
                 continue
@@ -213,13 +155,15 @@ class KeyframeSmoother:
             dist = float(np.linalg.norm(rel[:3, 3]))
             if kind == "scale":
                 noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.scale_sigma)
-                self._graph.add(gtsam.RangeFactorPose3(_X(other), _X(key), dist, noise))
+                self._graph.add(gtsam.RangeFactorPose3(pose_key(other), pose_key(key), dist, noise))
             else:
                 ts = cfg.odometry_trans_sigma * dist + 0.01
                 sig = np.array([cfg.odometry_rot_sigma] * 3 + [ts] * 3)
                 noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
                 self._graph.add(
-                    gtsam.BetweenFactorPose3(_X(other), _X(key), gtsam.Pose3(rel), noise)
+                    gtsam.BetweenFactorPose3(
+                        pose_key(other), pose_key(key), gtsam.Pose3(rel), noise
+                    )
                 )
 
     def add_landmark(
@@ -271,7 +215,7 @@ class KeyframeSmoother:
     def _add_projection(self, key: int, lid: int, uv: np.ndarray) -> None:
         m = np.asarray(uv, np.float64).reshape(2) * self.focal
         factor = gtsam.GenericProjectionFactorCal3_S2(
-            m, self._pix_noise, _X(key), self._lkey(lid), self._K
+            m, self._pix_noise, pose_key(key), self._lkey(lid), self._K
         )
         self._graph.add(factor)
 
@@ -286,7 +230,7 @@ class KeyframeSmoother:
         self._smoother.update(graph, values, stamps)
         self._estimate = self._smoother.calculateEstimate()
         keys = set(self._estimate.keys())
-        self._kf_live = {k for k in self._kf_live | set(self._kf_pending) if _X(k) in keys}
+        self._kf_live = {k for k in self._kf_live | set(self._kf_pending) if pose_key(k) in keys}
         self._lm_live = {i for i in self._lm_live | self._lm_pending if self._lkey(i) in keys}
         for i in [i for i in self._lm_sym if i not in self._lm_live]:
             del self._lm_sym[i]
@@ -337,20 +281,26 @@ def bundle_adjust(
     for f, lid, uv in observations:
         if f in poses and lid in use:
             m = np.asarray(uv, np.float64).reshape(2) * focal
-            graph.add(gtsam.GenericProjectionFactorCal3_S2(m, pix, _X(f), _L(lid), K))
+            graph.add(
+                gtsam.GenericProjectionFactorCal3_S2(m, pix, pose_key(f), landmark_key(lid), K)
+            )
             seen_frames.add(f)
     seen_frames.add(fixed)
     for f in seen_frames:
-        values.insert(_X(f), gtsam.Pose3(np.asarray(poses[f], np.float64)))
+        values.insert(pose_key(f), gtsam.Pose3(np.asarray(poses[f], np.float64)))
     for lid in use:
         X = np.asarray(points[lid], np.float64)
-        values.insert(_L(lid), gtsam.Point3(X))
+        values.insert(landmark_key(lid), gtsam.Point3(X))
         if cfg.landmark_prior_scale > 0:
             d = max(cfg.landmark_prior_scale * float(np.linalg.norm(X - poses[fixed][:3, 3])), 1e-3)
-            graph.add(gtsam.PriorFactorPoint3(_L(lid), X, gtsam.noiseModel.Isotropic.Sigma(3, d)))
+            graph.add(
+                gtsam.PriorFactorPoint3(
+                    landmark_key(lid), X, gtsam.noiseModel.Isotropic.Sigma(3, d)
+                )
+            )
     graph.add(
         gtsam.PriorFactorPose3(
-            _X(fixed),
+            pose_key(fixed),
             gtsam.Pose3(poses[fixed]),
             gtsam.noiseModel.Isotropic.Sigma(6, cfg.prior_sigma),
         )
@@ -359,7 +309,7 @@ def bundle_adjust(
         a, b = scale_pair
         dist = float(np.linalg.norm(poses[b][:3, 3] - poses[a][:3, 3]))
         noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.scale_sigma)
-        graph.add(gtsam.RangeFactorPose3(_X(a), _X(b), dist, noise))
+        graph.add(gtsam.RangeFactorPose3(pose_key(a), pose_key(b), dist, noise))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(iterations)
     try:
@@ -369,7 +319,7 @@ def bundle_adjust(
     out_poses = dict(poses)
     out_points = dict(points)
     for f in seen_frames:
-        out_poses[f] = result.atPose3(_X(f)).matrix()
+        out_poses[f] = result.atPose3(pose_key(f)).matrix()
     for lid in use:
-        out_points[lid] = np.asarray(result.atPoint3(_L(lid)))
+        out_points[lid] = np.asarray(result.atPoint3(landmark_key(lid)))
     return out_poses, out_points

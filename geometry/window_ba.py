@@ -24,7 +24,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from geometry.smoother import _L, _X, SmootherConfig, pixel_noise
+from geometry.smoother_config import SmootherConfig, landmark_key, pixel_noise, pose_key
 
 __all__ = ["WindowBundleAdjuster"]
 
@@ -173,21 +173,25 @@ class WindowBundleAdjuster:
             if n < held and not seen:
                 continue
             P = gtsam.Pose3(self._poses[k])
-            values.insert(_X(k), P)
+            values.insert(pose_key(k), P)
             if n < held or seen < MIN_KEYFRAME_LANDMARKS:
-                graph.add(gtsam.PriorFactorPose3(_X(k), P, hold))
+                graph.add(gtsam.PriorFactorPose3(pose_key(k), P, hold))
             for lid, uv in self._obs[k].items():
                 if lid in use:
                     graph.add(
                         gtsam.GenericProjectionFactorCal3_S2(
-                            uv * self.focal, self._pix_noise, _X(k), _L(lid), self._K
+                            uv * self.focal,
+                            self._pix_noise,
+                            pose_key(k),
+                            landmark_key(lid),
+                            self._K,
                         )
                     )
         for lid in used:
             X = gtsam.Point3(self._points[lid])
-            values.insert(_L(lid), X)
+            values.insert(landmark_key(lid), X)
             noise = gtsam.noiseModel.Isotropic.Sigma(3, self._prior_sigma[lid])
-            graph.add(gtsam.PriorFactorPoint3(_L(lid), X, noise))
+            graph.add(gtsam.PriorFactorPoint3(landmark_key(lid), X, noise))
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(cfg.iterations)
         params.setRelativeErrorTol(1e-4)
@@ -197,6 +201,6 @@ class WindowBundleAdjuster:
         for lid in [i for i in self._points if i not in count]:
             del self._points[lid], self._prior_sigma[lid]
         for k in self._order[held:]:
-            self._poses[k] = result.atPose3(_X(k)).matrix()
+            self._poses[k] = result.atPose3(pose_key(k)).matrix()
         for lid in used:
-            self._points[lid] = np.asarray(result.atPoint3(_L(lid)))
+            self._points[lid] = np.asarray(result.atPoint3(landmark_key(lid)))
