@@ -79,7 +79,7 @@ class Tracker(abc.ABC):
 
     name: str = "tracker"
     # weak near the image edge: the front-end moves its tracks there by KLT instead
-    # (vo_front FrontendConfig.border_band)
+    # (FrontendConfig.border_band)
     border_fallback: bool = False
 
     @abc.abstractmethod
@@ -93,11 +93,15 @@ class Tracker(abc.ABC):
         points: np.ndarray,
         cur: FrameFeatures,
         predicted: np.ndarray | None = None,
+        guesses: np.ndarray | None = None,
     ) -> TrackOutput:
         """Predict where ``points`` of ``prev`` land in ``cur``.
 
         ``predicted``: an optional motion prior, (N, 2) expected positions in ``cur`` (a NaN
         row: none for that point). The learned tracker searches near it, KLT starts there.
+        ``guesses``: optional (N, 2) second candidates in ``cur`` (NaN: none). A tracker that
+        can score a match (the learned tracker's polish) also starts from each guess and keeps
+        the better-matching position; the others ignore them.
         """
 
     @abc.abstractmethod
@@ -164,14 +168,17 @@ def check_points(points: np.ndarray, argument: str = "points") -> np.ndarray:
     return np.ascontiguousarray(pts)
 
 
-def check_prediction(predicted: np.ndarray | None, n: int) -> np.ndarray | None:
-    """Return the motion prior as float32 (n, 2) or None; TrackerInputError on a bad shape."""
+def check_prediction(
+    predicted: np.ndarray | None, n: int, argument: str = "predicted"
+) -> np.ndarray | None:
+    """Return per-point positions (a motion prior, guesses) as float32 (n, 2) or None;
+    TrackerInputError on a bad shape."""
     if predicted is None:
         return None
-    pred = check_points(predicted, "predicted")
+    pred = check_points(predicted, argument)
     if pred.shape != (n, 2):
         raise TrackerInputError(
-            f"predicted: expected shape ({n}, 2), one row per point, got {pred.shape}"
+            f"{argument}: expected shape ({n}, 2), one row per point, got {pred.shape}"
         )
     return pred
 

@@ -94,7 +94,10 @@ class KLTTracker(Tracker):
         points: np.ndarray,
         cur: KLTFeatures,
         predicted: np.ndarray | None = None,
+        guesses: np.ndarray | None = None,
     ) -> TrackOutput:
+        """LK from ``predicted`` where given, else from ``points``; ``guesses`` are ignored
+        (no match score to choose by)."""
         pts = check_points(points)
         n = len(pts)
         if n == 0:

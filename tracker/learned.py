@@ -29,7 +29,10 @@ from tracker.checkpoint import load_checkpoint, load_state
 from tracker.denoise import denoise
 from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
-from tracker.refine import PatchCache, RefineConfig, refine_positions
+from tracker.refine import PatchCache, RefineConfig, affine_match_score, refine_positions
+
+# a guess counts as another candidate only this far (px) from the tracked position
+GUESS_MIN_PX = 1.0
 
 
 def shipped_weights() -> Path:
@@ -43,24 +46,21 @@ class LearnedConfig:
 
     weights: str | None = None  # checkpoint path; None = the shipped tracker/weights/tracker.pt
     min_confidence: float = 0.1  # 3x3 probability mass below this -> LOW_CONFIDENCE
-    ocl_threshold: float | None = None  # OCL if p(OCL) >= this; None = OCL token is the argmax
     use_fine: bool | None = None  # sub-pixel fine stage; None = as the checkpoint recommends
     # photometric Lucas-Kanade polish of each tracked position (tracker.refine); it moves a
     # point at most refine.max_shift px, so the learned cell / OCL decision stands
     photometric_refine: bool = True
     refine: RefineConfig = field(default_factory=RefineConfig)
-    # forward-backward check: track the predictions back to image 1 (coarse stage only)
-    # and reject points that return farther than fb_threshold px from where they started.
-    # 12 px maximised correct - wrong points on bsds_train (a training split; MODEL_CARD.md)
-    fb_check: bool = True
+    # forward-backward check: track the predictions back to image 1 (coarse stage only) and
+    # reject points that return farther than fb_threshold px. Off: in the front-end the
+    # geometry catches the same tracks for less time (docs/design_decisions.md)
+    fb_check: bool = False
     fb_threshold: float = 12.0
-    # torch CPU threads (process-wide). 1 is robust on a shared CPU: 2 threads ran up to
-    # 10x slower under load here. None = leave torch's setting.
+    # torch CPU threads (process-wide); 1 is robust on a shared CPU. None = torch's setting
     num_threads: int | None = 1
-    # torch.compile (inductor; needs a C++ compiler) of the attention stack: ~1/3 less
-    # attention time, outputs equal to ~1e-6, for ~10-40 s of compilation when it loads
+    # torch.compile the attention stack (inductor; needs a C++ compiler, compiles on load)
     compile: bool = False
-    # noisy frames (estimated noise std above denoise_threshold grey levels; None = never)
+    # frames whose estimated noise std exceeds denoise_threshold grey levels (None = never)
     # are blurred by denoise_sigma px before the backbone (tracker.denoise)
     denoise_threshold: float | None = 2.0
     denoise_sigma: float = 0.6
@@ -177,11 +177,6 @@ class LearnedTracker(Tracker):
             )
 
     # ----------------------------------------------------------------- tracking
-    def _is_ocl(self, out: dict) -> torch.Tensor:
-        if self.config.ocl_threshold is None:
-            return out["is_ocl"]
-        return out["p_ocl"] >= self.config.ocl_threshold
-
     def _fine_map(self, f: LearnedFeatures) -> torch.Tensor:
         if f.fine_map is None:  # cached: a video frame is image 2, then image 1
             f.fine_map = self.model.fine.fine_map(f.fine, f.feats_unit)
@@ -215,7 +210,7 @@ class LearnedTracker(Tracker):
         return (
             pos[0].numpy().astype(np.float32),
             out["confidence"][0].numpy().astype(np.float32),
-            self._is_ocl(out)[0].numpy(),
+            out["is_ocl"][0].numpy(),
         )
 
     def track(
@@ -224,6 +219,7 @@ class LearnedTracker(Tracker):
         points: np.ndarray,
         cur: LearnedFeatures,
         predicted: np.ndarray | None = None,
+        guesses: np.ndarray | None = None,
     ) -> TrackOutput:
         self._check_features(prev, "prev")
         self._check_features(cur, "cur")
@@ -232,6 +228,7 @@ class LearnedTracker(Tracker):
         if n == 0:
             return TrackOutput.empty()
         predicted = check_prediction(predicted, n)
+        guesses = check_prediction(guesses, n, "guesses")
         out_pts = np.full((n, 2), np.nan, np.float32)
         status = np.full(n, TrackStatus.INVALID, np.uint8)
         confidence = np.zeros(n, np.float32)
@@ -259,10 +256,52 @@ class LearnedTracker(Tracker):
                 err = np.linalg.norm(back - pts[idx[ok]], axis=1)
                 failed = ~(err <= self.config.fb_threshold)
                 st[ok[failed]] = TrackStatus.FB_FAILED
+        if guesses is not None and self.config.photometric_refine:
+            ok = np.flatnonzero(st == TrackStatus.TRACKED)
+            pos[ok] = self._best_of_guesses(prev, pts[idx[ok]], cur, pos[ok], guesses[idx[ok]])
         out_pts[idx] = pos
         status[idx] = st
         confidence[idx] = np.clip(conf, 0.0, 1.0)
         return TrackOutput(out_pts, status, confidence)
+
+    def _best_of_guesses(
+        self,
+        prev: LearnedFeatures,
+        points: np.ndarray,
+        cur: LearnedFeatures,
+        tracked: np.ndarray,
+        guesses: np.ndarray,
+    ) -> np.ndarray:
+        """``tracked`` (M, 2), each point moved to where the polish from its guess ends when
+        that position's affine-warped patch matches ``prev``'s better. The polish reaches
+        only a few px, so a guess mends wrong matches the tracked position cannot."""
+        refine, patches = self.config.refine, prev.patches
+        polished = np.full_like(tracked, np.nan)
+        with np.errstate(invalid="ignore"):  # NaN guesses: no candidate
+            idx = np.flatnonzero(np.linalg.norm(tracked - guesses, axis=1) > GUESS_MIN_PX)
+        if len(idx):
+            pos, ok = refine_positions(
+                prev.image, points[idx], cur.image, guesses[idx], refine, patches
+            )
+            ok &= np.linalg.norm(pos - tracked[idx], axis=1) > GUESS_MIN_PX
+            polished[idx[ok]] = pos[ok]
+        rows = np.flatnonzero(np.isfinite(polished[:, 0]))
+        if not len(rows):
+            return tracked
+        window = refine.affine_window or refine.window
+        score = affine_match_score(
+            prev.image,
+            np.concatenate([points[rows], points[rows]]),
+            cur.image,
+            np.concatenate([tracked[rows], polished[rows]]),
+            window,
+            refine.affine_iterations,
+            patches,
+        ).reshape(2, -1)
+        better = score[1] > score[0]  # ties: the tracked position stays
+        tracked = tracked.copy()
+        tracked[rows[better]] = polished[rows[better]]
+        return tracked
 
     # ----------------------------------------------------------------- detection
     @torch.inference_mode()
@@ -284,7 +323,7 @@ class LearnedTracker(Tracker):
         heat = keypoint_heatmap(features.keypoint_logits)[..., :h, :w]
         k = int(self.config.nms_size)
         # NMS: a pixel is a peak where it equals its k x k maximum. cv2.dilate computes the
-        # same as max_pool2d(k, stride=1, padding=k // 2), ~25x faster on a full-size map.
+        # same as max_pool2d(k, stride=1, padding=k // 2), much faster on a full-size map.
         heat_np = np.ascontiguousarray(heat[0, 0].numpy())
         local_max = torch.from_numpy(cv2.dilate(heat_np, np.ones((k, k), np.uint8)))[None, None]
         peaks = (heat == local_max) & (heat > 0)

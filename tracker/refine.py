@@ -32,9 +32,8 @@ import numpy as np
 class RefineConfig:
     """Settings of the photometric refinement; the defaults work."""
 
-    # LK window side (px). 11 rather than 15: across an anchor gap the patch deforms, and a
-    # smaller window follows it better: tracking benchmark median error on easy 0.42 ->
-    # 0.32 px; chosen for the front-end on the rendered tuning sequences (docs/vo_changes.md)
+    # LK window side (px): across an anchor gap the patch deforms, and a small window
+    # follows it better (docs/design_decisions.md)
     window: int = 11
     levels: int = 1  # pyramid levels above the full resolution (prior is already close)
     iterations: int = 20
