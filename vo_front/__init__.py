@@ -1,9 +1,10 @@
 """vo_front: a monocular visual-odometry front-end around a learned keypoint tracker.
 
-    from vo_front import open_sequence, Frontend, FrontendConfig
+    from vo_front import Frontend, VOConfig, open_sequence
 
     seq = open_sequence("path/to/sequence")
-    fe = Frontend(seq.camera, FrontendConfig(tracker="transformer"))  # or "klt"
+    config = VOConfig().override(["tracker.name=klt"])  # or VOConfig.load("run.yaml")
+    fe = Frontend(seq.camera, config)
     for frame in seq:
         result = fe.process(frame.image, frame.timestamp)
         result.tracks.ids, result.tracks.pixels, result.tracks.normalized, result.pose
@@ -21,7 +22,10 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "open_sequence": "vo_front.sequences",
     "Frontend": "vo_front.frontend",
-    "FrontendConfig": "vo_front.frontend",
+    "VOConfig": "vo_front.config",
+    "FrontendConfig": "vo_front.config",
+    "TrackerConfig": "vo_front.config",
+    "ConfigError": "vo_front.config",
     "FrameResult": "vo_front.frontend",
     "Tracks": "vo_front.frontend",
     "EndedTracks": "vo_front.tracks",
@@ -39,6 +43,7 @@ _EXPORTS = {
 
 __all__ = [
     "CalibrationError",
+    "ConfigError",
     "CheckpointError",
     "EndReason",
     "EndedTracks",
@@ -51,12 +56,15 @@ __all__ = [
     "SequenceError",
     "TrackerError",
     "TrackerInputError",
+    "TrackerConfig",
     "Tracks",
+    "VOConfig",
     "VoFrontError",
     "open_sequence",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
+    from vo_front.config import ConfigError, FrontendConfig, TrackerConfig, VOConfig
     from vo_front.errors import (
         CalibrationError,
         CheckpointError,
@@ -66,7 +74,7 @@ if TYPE_CHECKING:  # pragma: no cover
         TrackerInputError,
         VoFrontError,
     )
-    from vo_front.frontend import FrameResult, Frontend, FrontendConfig, Tracks
+    from vo_front.frontend import FrameResult, Frontend, Tracks
     from vo_front.redetect import RedetectConfig
     from vo_front.rerun_log import RerunLogger
     from vo_front.sequences import open_sequence

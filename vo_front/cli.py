@@ -1,15 +1,16 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
-    vo-front [SEQ] [--tracker transformer|klt] [--tracking auto|anchored|chained]
-             [--motion-prior] [--outlier-rescue]
-             [--flow-outlier-px PX] [--border-band PX|off] [--entry-band PX|off]
-             [--no-velocity-start] [--neighbour-start]
-             [--max-frames N] [--no-rerun] [--out DIR] [--overwrite] [--gt-mode M] [--quiet]
+    vo-front [SEQ] [--tracker transformer|klt] [--config FILE] [--set KEY=VALUE ...]
+             [--max-frames N] [--gt-mode require|trim|ignore]
+             [--out DIR] [--overwrite] [--no-rerun] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
 synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
+Settings come from `vo_front.config.VOConfig`: its defaults, then ``--config`` (YAML),
+then ``--tracker``, then each ``--set section.key=value``.
 Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM),
-``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``) and ``metrics.json``.
+``trajectory.online.txt``, ``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``),
+``config.yaml`` (the resolved settings) and ``metrics.json``.
 Every file is written as the run goes, so a run stopped early (Ctrl-C, an error) leaves
 valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``. Ctrl-C
 or SIGTERM stops after the current frame, so all files hold the same frames; a second
@@ -29,16 +30,22 @@ import threading
 import time
 from collections.abc import Sequence as _Seq
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from synthetic.errors import SyntheticError
 from tracker.errors import TrackerError
 from vo_front.errors import VoFrontError
 
-__all__ = ["OUTPUT_FILES", "build_parser", "main", "run"]
+if TYPE_CHECKING:
+    from vo_front.config import VOConfig
+
+__all__ = ["OUTPUT_FILES", "build_parser", "main", "resolve_config", "run"]
 
 OUTPUT_FILES = (
     "trajectory.txt",
     "trajectory.online.txt",
     "tracks.csv",
+    "config.yaml",
     "metrics.json",
     "recording.rrd",
 )
@@ -67,32 +74,7 @@ def _call(observer, method: str, *args) -> None:
         ) from None
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number of pixels")
-    return value
-
-
-def band_arg(text: str) -> float | None:
-    """``--border-band`` / ``--entry-band``: a width in px (>= 0), or ``off`` (None)."""
-    if text.strip().lower() in ("off", "none"):
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a width in px (>= 0) or 'off'")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from vo_front.frontend import FrontendConfig
-
     p = argparse.ArgumentParser(
         prog="vo-front",
         description="Run the monocular VO front-end on a sequence (or the built-in synthetic one).",
@@ -104,133 +86,81 @@ def build_parser() -> argparse.ArgumentParser:
         help="sequence folder or video (TUM, KITTI, EuRoC, image folder, video); "
         "omit to render and run the built-in synthetic sequence",
     )
-    p.add_argument(
-        "--tracker",
-        choices=("transformer", "klt"),
-        default="transformer",
-        help="keypoint tracker (default: transformer, the learned tracker)",
+    src = p.add_argument_group("input")
+    src.add_argument(
+        "--max-frames", type=int, default=None, metavar="N", help="stop after N frames"
     )
-    p.add_argument(
-        "--tracking",
-        choices=("auto", "anchored", "chained"),
-        default="auto",
-        help="move tracks from an anchor frame (anchored) or frame to frame (chained); "
-        "auto = anchored for the learned tracker, chained for KLT",
-    )
-    p.add_argument(
-        "--motion-prior",
-        action="store_true",
-        help="search each track near its constant-velocity position (KLT starts there, the "
-        "learned tracker searches within a radius); default off, see FrontendConfig",
-    )
-    p.add_argument(
-        "--outlier-rescue",
-        action="store_true",
-        help="keep tracks the odometry rejects where KLT's position for them agrees with the "
-        "pose (learned tracker; longer tracks on slow motion); default off, see FrontendConfig",
-    )
-    p.add_argument(
-        "--flow-outlier-px",
-        type=_positive,
-        default=None,
-        metavar="PX",
-        help="end tracks whose last step differs from the median of their 8 nearest tracks'"
-        " by more than PX (default: off; see FrontendConfig.flow_outlier_px)",
-    )
-    p.add_argument(
-        "--border-band",
-        type=band_arg,
-        default=FrontendConfig.border_band,
-        metavar="PX|off",
-        help="learned tracker: tracks within PX of the image edge are moved by KLT (default "
-        f"{FrontendConfig.border_band:g}; off = never; see FrontendConfig.border_band)",
-    )
-    p.add_argument(
-        "--entry-band",
-        type=band_arg,
-        default=FrontendConfig.entry_band,
-        metavar="PX|off",
-        help="learned tracker, anchored: between anchors, new tracks start within PX of the "
-        f"edge where the flow brings content into view (default {FrontendConfig.entry_band:g};"
-        " off = only on anchor frames; see FrontendConfig.entry_band)",
-    )
-    p.add_argument(
-        "--no-velocity-start",
-        dest="velocity_start",
-        action="store_false",
-        help="learned tracker, anchored: do not also polish each track from its "
-        "constant-velocity position (see FrontendConfig.velocity_start)",
-    )
-    p.add_argument(
-        "--neighbour-start",
-        action="store_true",
-        help="learned tracker, anchored: also polish each track from where its neighbours' "
-        "flow puts it (default off; see FrontendConfig.neighbour_start)",
-    )
-    p.add_argument(
-        "--ocl-threshold",
-        type=ocl_arg,
-        default=None,
-        metavar="P|argmax",
-        help="learned tracker: a point is occluded where p(OCL) >= P; default argmax: where "
-        "the OCL token beats every cell, as in the paper (0.5 gave longer tracks but a worse "
-        "ATE out of sample, docs/vo_experiments.md)",
-    )
-    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
-    p.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="output folder (default: out/<sequence name>)",
-    )
-    p.add_argument(
-        "--overwrite", action="store_true", help="replace the outputs of an earlier run in --out"
-    )
-    p.add_argument(
-        "--synthetic-frames",
-        type=int,
-        default=SYNTHETIC_FRAMES,
-        metavar="N",
-        help=f"frames of the built-in synthetic sequence (default {SYNTHETIC_FRAMES})",
-    )
-    p.add_argument(
-        "--synthetic-profile",
-        default=SYNTHETIC_PROFILE,
-        metavar="NAME",
-        help=f"motion profile of the built-in synthetic sequence (default {SYNTHETIC_PROFILE}; "
-        "see python -m vo_front.synthetic --help)",
-    )
-    p.add_argument(
+    src.add_argument(
         "--gt-mode",
         choices=("require", "trim", "ignore"),
         default="require",
         help="ground truth that does not cover every frame: require = error (default), "
         "trim = run only the frames it covers, ignore = run without ground truth",
     )
-    p.add_argument(
+    src.add_argument(
+        "--synthetic-frames",
+        type=int,
+        default=SYNTHETIC_FRAMES,
+        metavar="N",
+        help=f"frames of the built-in synthetic sequence (default {SYNTHETIC_FRAMES})",
+    )
+    src.add_argument(
+        "--synthetic-profile",
+        default=SYNTHETIC_PROFILE,
+        metavar="NAME",
+        help=f"motion profile of the built-in synthetic sequence (default {SYNTHETIC_PROFILE}; "
+        "see python -m synthetic --help)",
+    )
+    algo = p.add_argument_group("settings")
+    algo.add_argument(
+        "--tracker",
+        choices=("transformer", "klt"),
+        default=None,
+        help="keypoint tracker: transformer (the learned tracker, default) or klt "
+        "(sets tracker.name)",
+    )
+    algo.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML file of settings (VOConfig sections: frontend, tracker, odometry, "
+        "smoother); a run's --out/config.yaml is one",
+    )
+    algo.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one setting, e.g. --set tracker.name=klt --set frontend.border_band=null"
+        " (repeatable; applied last)",
+    )
+    out = p.add_argument_group("output")
+    out.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output folder (default: out/<sequence name>)",
+    )
+    out.add_argument(
+        "--overwrite", action="store_true", help="replace the outputs of an earlier run in --out"
+    )
+    out.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
+    out.add_argument(
         "--quiet", action="store_true", help="no progress bar or summary (warnings still shown)"
     )
     return p
 
 
-def ocl_arg(text: str) -> float | None:
-    """``--ocl-threshold``: a probability in (0, 1], or ``argmax`` (None: the paper's rule)."""
-    if text.strip().lower() == "argmax":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0 < value <= 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a probability in (0, 1] or 'argmax'")
-    return value
+def resolve_config(args: argparse.Namespace) -> VOConfig:
+    """The run's settings: defaults, then ``--config``, ``--tracker`` and ``--set``."""
+    from vo_front.config import VOConfig
 
-
-def ocl_label(threshold: float | None) -> float | str:
-    """How metrics.json and ``--ocl-threshold`` spell an OCL decision: P, or ``argmax``."""
-    return "argmax" if threshold is None else threshold
+    config = VOConfig.load(args.config) if args.config is not None else VOConfig()
+    tracker = [f"tracker.name={args.tracker}"] if args.tracker else []
+    return config.override([*tracker, *args.overrides])
 
 
 def _check_out(out: Path, overwrite: bool) -> None:
@@ -250,7 +180,7 @@ def _check_out(out: Path, overwrite: bool) -> None:
 
 
 def _render_builtin(out: Path, frames: int, profile: str, quiet: bool) -> Path:
-    from vo_front.synthetic import SyntheticConfig, render_sequence
+    from synthetic import SyntheticConfig, render_sequence
 
     seq_dir = out / "sequence"
     if seq_dir.exists():
@@ -286,7 +216,7 @@ def _progress(total: int, quiet: bool):
 
 def run(args: argparse.Namespace) -> dict:
     """Run one sequence with parsed ``args``; returns the final metrics dict."""
-    from vo_front.frontend import Frontend, FrontendConfig
+    from vo_front.frontend import Frontend
     from vo_front.outputs import MetricsWriter, TracksWriter, TrajectoryWriter
     from vo_front.sequences import open_sequence
 
@@ -294,6 +224,7 @@ def run(args: argparse.Namespace) -> dict:
         raise VoFrontError(f"--max-frames {args.max_frames}: must be a positive frame count")
     if args.synthetic_frames < 2:
         raise VoFrontError(f"--synthetic-frames {args.synthetic_frames}: use at least 2")
+    config = resolve_config(args)  # fail on a bad setting before rendering or touching --out
     if args.sequence is None:
         out = args.out or Path("out") / "synthetic"
         _check_out(out, args.overwrite)
@@ -310,38 +241,17 @@ def run(args: argparse.Namespace) -> dict:
         seq = open_sequence(seq_path, gt_mode=args.gt_mode)  # fail before touching --out
         _check_out(out, args.overwrite)
     n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
-    anchored = {"auto": None, "anchored": True, "chained": False}[args.tracking]
-    learned = args.tracker == "transformer"
-    config = FrontendConfig(
-        tracker=args.tracker,
-        anchored=anchored,
-        motion_prior=args.motion_prior,
-        outlier_rescue=args.outlier_rescue,
-        flow_outlier_px=args.flow_outlier_px,
-        border_band=args.border_band,
-        entry_band=args.entry_band,
-        velocity_start=args.velocity_start,
-        neighbour_start=args.neighbour_start,
-        tracker_options={"ocl_threshold": args.ocl_threshold} if learned else {},
-    )
     frontend = Frontend(seq.camera, config)
 
     name = Path(seq_path).resolve().name
+    _call(_ConfigFile(out / "config.yaml"), "write", config)
     metrics = MetricsWriter(
         out / "metrics.json",
         extra={
             "sequence": str(Path(seq_path).resolve()),
-            "tracker": args.tracker,
-            "tracking": "anchored" if frontend.anchored else "chained",
-            "motion_prior": args.motion_prior,
-            "outlier_rescue": frontend.config.outlier_rescue and frontend.border_fallback,
-            "flow_outlier_px": args.flow_outlier_px,
-            "border_band": args.border_band if frontend.border_fallback else None,
-            "entry_band": args.entry_band if frontend.entry_births else None,
-            "velocity_start": frontend.velocity_start,
-            "neighbour_start": frontend.neighbour_start,
-            "ocl_threshold": ocl_label(args.ocl_threshold) if learned else None,
+            "tracker": config.tracker.name,
             "sequence_frames": len(seq),
+            "config": config.to_dict(),
         },
     )
     observers: list = [TrajectoryWriter(out / "trajectory.txt"), TracksWriter(out / "tracks.csv")]
@@ -399,6 +309,16 @@ def run(args: argparse.Namespace) -> dict:
     summary = metrics.summary(partial=False)
     summary["out"] = str(out)
     return summary
+
+
+class _ConfigFile:
+    """The resolved settings, written once before the first frame (``--config`` reads it)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def write(self, config: VOConfig) -> None:
+        config.save(self.path)
 
 
 def _warn(bar, text: str) -> None:
@@ -471,7 +391,7 @@ def main(argv: _Seq[str] | None = None) -> int:
     try:
         with _STOP:
             metrics = run(args)
-    except (VoFrontError, TrackerError) as exc:
+    except (VoFrontError, TrackerError, SyntheticError) as exc:
         print(f"vo-front: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # the environment (disk, permissions), not the input

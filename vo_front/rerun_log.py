@@ -50,7 +50,6 @@ _NEW = (40, 150, 255)
 _ENDED = {
     EndReason.OCCLUDED: (230, 30, 30),
     EndReason.OUTLIER: (230, 0, 230),
-    EndReason.FLOW_OUTLIER: (230, 0, 230),
     EndReason.LOW_CONFIDENCE: (255, 150, 0),
     EndReason.FB_FAILED: (255, 150, 0),
 }

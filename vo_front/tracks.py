@@ -24,10 +24,9 @@ class EndReason:
     INVALID = "invalid"  # NaN / non-finite prediction, or undistortion failed
     LEFT_IMAGE = "left_image"  # the predicted position lies outside the image
     OUTLIER = "outlier"  # rejected by the essential-matrix RANSAC / odometry
-    FLOW_OUTLIER = "flow_outlier"  # its last step differs from its neighbours' steps
     RESET = "reset"  # dropped by a front-end reset (skipped or textureless frame)
 
-    ALL = (OCCLUDED, LOW_CONFIDENCE, FB_FAILED, INVALID, LEFT_IMAGE, OUTLIER, FLOW_OUTLIER, RESET)
+    ALL = (OCCLUDED, LOW_CONFIDENCE, FB_FAILED, INVALID, LEFT_IMAGE, OUTLIER, RESET)
 
 
 @dataclass
@@ -165,14 +164,6 @@ class TrackTable:
         self.is_new = self.is_new[keep]
         self.history = self.history[keep]
         return ended
-
-    def correct(self, rows: np.ndarray, points: np.ndarray) -> None:
-        """Replace this frame's position of the tracks ``rows`` (indices) by ``points``."""
-        rows = np.asarray(rows, np.int64).reshape(-1)
-        points = np.asarray(points, np.float32).reshape(len(rows), 2)
-        self.velocity[rows] += points - self.points[rows]
-        self.points[rows] = points
-        self.history[rows, -1] = points
 
     def set_anchor(self) -> None:
         """Make the current frame the anchor: every live track's anchor = its position."""
