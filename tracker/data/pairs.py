@@ -6,41 +6,13 @@ import numpy as np
 
 from tracker.data.config import PairConfig
 from tracker.data.dataset import NumpySample, PairDataset
-from tracker.data.homography import PairImages, get_level, homography_pair
-from tracker.data.keypoints import select_queries
+from tracker.data.homography import get_level, homography_pair
 from tracker.data.photos import SPLITS, DataError, PhotoCache, split_photos
+from tracker.data.primitives import PrimitivesMaker
+from tracker.data.rendered import RenderedMaker
+from tracker.data.sample import finish_sample
 
 KINDS = ("homography", "primitives", "rendered")
-
-
-def finish_sample(
-    rng: np.random.Generator, pair: PairImages, config: PairConfig
-) -> NumpySample | None:
-    """Pick the queries of a generated pair and pack the sample (None if too few points)."""
-    picked = select_queries(
-        rng,
-        pair.image1,
-        pair.label,
-        config.num_points,
-        random_fraction=config.random_fraction,
-        include_occluded=config.include_occluded,
-        preferred=pair.preferred,
-    )
-    if picked is None:
-        return None
-    points1, points2, visible = picked
-    sample = {
-        "image1": pair.image1,
-        "image2": pair.image2,
-        "points1": points1,
-        "points2": points2,
-        "visible": visible,
-    }
-    if pair.H is not None:
-        sample["H"] = pair.H.astype(np.float64)
-    if pair.layer is not None:
-        sample["layer"] = pair.layer(points1).astype(np.int8)
-    return sample
 
 
 class HomographyMaker:
@@ -93,11 +65,7 @@ def make_pair_dataset(
     if kind == "homography":
         maker = HomographyMaker(PhotoCache(split_photos(split, config.data_root)), config)
     elif kind == "primitives":
-        from tracker.data.primitives import PrimitivesMaker
-
         maker = PrimitivesMaker(config)
     else:
-        from tracker.data.rendered import RenderedMaker
-
         maker = RenderedMaker(config, split, seed)
     return PairDataset(kind, split, config, seed, maker)

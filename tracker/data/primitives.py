@@ -26,7 +26,7 @@ from tracker.data.homography import (
     get_level,
     sample_homography,
 )
-from tracker.data.pairs import finish_sample
+from tracker.data.sample import finish_sample
 
 BACKGROUND = -1  # layer id of the background; cube faces are 0..5
 

@@ -18,8 +18,8 @@ import numpy as np
 from tracker.data.config import PairConfig
 from tracker.data.dataset import NumpySample
 from tracker.data.homography import PairImages, apply_photometric, border_labels
-from tracker.data.pairs import finish_sample
 from tracker.data.photos import SPLITS, DataError, resolve_data_root
+from tracker.data.sample import finish_sample
 
 PAIRS_PER_SCENE = 32
 
