@@ -168,11 +168,11 @@ def recover_pose(
     With ``refine`` the chosen pose is polished by :func:`refine_pose` on the cheirality
     inliers, then the inliers are re-selected among all finite points (Sampson error below
     ``inlier_threshold``, normalised units, and positive depth in both views) and the pose is
-    polished again: MAGSAC's mask alone leaves ~2x the attainable rotation error.
+    polished again: MAGSAC's mask alone leaves a larger rotation error than needed.
     With ``adaptive`` the re-selection threshold is 3 robust sigmas of the first refinement's
     residuals, between a quarter of ``inlier_threshold`` and ``inlier_threshold``: accurate
     tracks then shed the few slightly-off ones (occlusion edges, drift) that bias a small
-    baseline's pose (measured on rendered KLT tracks: rotation error 1.3 -> 0.2 deg).
+    baseline's pose.
 
     ``distance_thresh`` (in units of the unit-length baseline) is large on purpose: OpenCV's
     default of 50 picks flipped poses when the scene is deep relative to the baseline.
@@ -312,8 +312,7 @@ def best_relative_pose(
 
     At a small baseline the rotation and the translation direction trade off: RANSAC's
     model and its refinement can settle in a local minimum with the translation tens of
-    degrees off (seen at 1-2 deg of parallax on rendered fast motion: median Sampson error
-    6x the true pose's). Other starts: ``starts``, ``(name, R, t)`` (e.g. the previous
+    degrees off. Other starts: ``starts``, ``(name, R, t)`` (e.g. the previous
     frame's pose against the same reference) and, with ``rotation`` (the rotation-only
     fit), that rotation with the ``keep`` best of ``directions`` translation directions.
     The one with the lowest :func:`median_sampson` replaces ``rel`` only where that is below
@@ -322,11 +321,8 @@ def best_relative_pose(
     wrong matches and so counts more inliers at a 2 px threshold.
     ``incumbent``, ``(name, R, t)``: the previous frame's pose against the same reference,
     refined; it competes with ``rel`` with no margin, and the better of the two is the pose
-    to beat. In a narrow view RANSAC can jump to a wrong pose that fits almost as well
-    (rendered fast validation seed 15: translation 60 deg off at 150 tracks, median Sampson
-    0.044 px against 0.035 px for the previous frame's pose refined, 0.037 px for the truth),
-    and the first try can be the wrong one (fast tuning seed 1: RANSAC 0.041 px, then right
-    at 0.035 px against the carried wrong pose's 0.040 px): so neither is favoured.
+    to beat. In a narrow view RANSAC can jump to a wrong pose that fits almost as well, and
+    the first try can be the wrong one: so neither is favoured.
     Returns the pose and the start it came from: "ransac", a start's name, or "the
     rotation-only fit".
     """
@@ -390,7 +386,7 @@ def _tangent(t: np.ndarray) -> np.ndarray:
     """(3, 2) orthonormal basis of the plane orthogonal to the unit vector ``t``."""
     helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
     tx = _skew(t)
-    u = tx @ helper  # t x helper (np.cross is ~10x slower on single vectors)
+    u = tx @ helper  # t x helper (np.cross is slower on single vectors)
     u /= np.linalg.norm(u)
     return np.stack([u, tx @ u], axis=1)
 

@@ -12,17 +12,15 @@ __all__ = ["SmootherConfig", "landmark_key", "pixel_noise", "pose_key"]
 
 @dataclass
 class SmootherConfig:
-    """Settings of :class:`KeyframeSmoother`."""
+    """Settings of the keyframe smoother, either backend (see ``make_smoother``)."""
 
     lag_keyframes: int = 12  # keyframes kept in the optimisation window
     # "window" backend: keyframes before the window kept, held at their poses; their
     # observations of the window's landmarks still constrain them (long tracks: long baselines)
     held_keyframes: int = 12
     pixel_sigma: float = 1.0  # observation noise, px
-    # "cauchy" | "huber" | "none". Cauchy (commit after 4b50e30): the learned tracker's
-    # wrong matches pass the geometric checks, and Cauchy gives them less weight than Huber;
-    # tuning seeds (ATE % of path, fast 1/2/3/6/7/8 + handheld 1/2 + illumination 1/2):
-    # learned better on 9 of 10 (the other equal), KLT on 6 of 10
+    # "cauchy" | "huber" | "none": the learned tracker's wrong matches pass the geometric
+    # checks, and Cauchy gives them less weight than Huber
     robust: str = "cauchy"
     robust_k: float = 1.5  # kernel width in sigmas
     prior_sigma: float = 1e-4  # first-keyframe prior (rad and map units)
@@ -30,19 +28,14 @@ class SmootherConfig:
     odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
     odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
     iterations: int = 10  # Levenberg-Marquardt iterations per update, at most
-    # "window": sliding-window bundle adjustment (geometry.window_ba, the default: no marginal
-    # factors, so no scale locked in by early linearisation); fixed-lag smoothers:
-    # "batch": BatchFixedLagSmoother (Levenberg-Marquardt: robust to weak landmarks); "isam2":
-    # IncrementalFixedLagSmoother (measured similar accuracy to batch, ~30 % faster)
+    # "window": sliding-window bundle adjustment (geometry.window_ba: no scale locked in by
+    # early linearisation); "batch" / "isam2": gtsam's Batch / Incremental FixedLagSmoother
     backend: str = "window"
     # fixed-lag backends: weak prior on each new landmark, sigma = this x its distance to the
-    # first camera seeing it: keeps a landmark that drifts behind a camera (its projection
-    # factors then give no information) from making the marginalisation indeterminate
+    # first camera seeing it (keeps a landmark behind a camera from making it indeterminate)
     landmark_prior_scale: float = 1.0
-    # True: a landmark is marginalised with the oldest keyframe that observes it, so marginal
-    # factors connect poses only (cheap). False: it lives while observed, which fills the
-    # marginal of every dropped keyframe densely with landmarks (measured 100 -> 600 ms per
-    # update at 8 keyframes x 350 landmarks).
+    # True: a landmark is marginalised with the oldest keyframe observing it, so marginal
+    # factors connect poses only (cheap); False: it lives while observed (dense marginals)
     marginalize_landmarks_early: bool = True
 
 

@@ -2,7 +2,7 @@
 
 After every keyframe, Levenberg-Marquardt solves a full bundle adjustment of the newest
 ``lag_keyframes`` keyframes and every landmark they observe, from the current estimate until
-it converges (3-5 iterations in practice). The oldest two keyframes of the window are held
+it converges. The oldest two keyframes of the window are held
 (gauge and scale: their poses were solved while they were free), and so are the
 ``held_keyframes`` before the window, whose observations of the window's landmarks still
 count (a long track keeps its long baseline). What leaves is fixed, not marginalised, as in
@@ -10,10 +10,8 @@ the local bundle adjustment of keyframe SLAM systems. A landmark whose track end
 its observations while a kept keyframe sees it.
 
 Why not a fixed-lag smoother (:mod:`geometry.smoother`): that linearises each landmark once,
-when it is marginalised, and runs a few iterations per keyframe; on ground-truth tracks with
-0.3 px of noise (``benchmarks/scale_drift.py --tracker truth``) it let a fast pan's scale
-fall 3x, where a bundle adjustment of the same keyframes reaches the truth (docs/vo_changes.md,
-"The smoother: sliding-window bundle adjustment").
+when it is marginalised, and runs a few iterations per keyframe, so an early error in the
+scale stays locked in; a bundle adjustment of the same keyframes can still correct it.
 
 Same interface as :class:`geometry.smoother.KeyframeSmoother`; use
 :func:`geometry.smoother.make_smoother` to get the one ``SmootherConfig.backend`` names.
@@ -31,10 +29,9 @@ __all__ = ["WindowBundleAdjuster"]
 FIXED_KEYFRAMES = 2  # oldest keyframes of the window held: gauge (6 DOF) and scale
 MIN_KEYFRAME_LANDMARKS = 6  # a free keyframe observing fewer is held (it would be singular)
 HOLD_SIGMA = 1e-6  # prior on a held keyframe (rad, map units)
-# prior on each landmark, sigma = this x its distance to the first camera seeing it: no
-# information worth the name, it only keeps a landmark behind a camera determinate (the
-# fixed-lag smoother's 1x pulls landmarks back to their triangulation: fast tuning seed 6 on
-# noisy exact tracks 0.38 -> 0.98 % of the path)
+# prior on each landmark, sigma = this x its distance to the first camera seeing it: it only
+# keeps a landmark behind a camera determinate (the fixed-lag smoother's 1x pulls landmarks
+# back to their triangulation)
 LANDMARK_PRIOR_SCALE = 100.0
 
 

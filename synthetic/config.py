@@ -45,7 +45,7 @@ class SyntheticConfig:
     exposure_variation: float | None = None  # amplitude of log exposure gain
     motion_blur: int = 0  # sub-frame renders averaged per frame; 0 or 1 = off
     shutter: float = 0.5  # exposure time as a fraction of the frame period (motion blur)
-    antialias: int = 1  # supersampling factor for the image (1 = off; 2 costs ~4.5x)
+    antialias: int = 1  # supersampling factor for the image (1 = off; s costs about s^2)
     num_boxes: int = 5  # boxes standing along the walls (plus one in the centre)
     texel_size: float = 0.005  # metres per texture pixel
     write_depth: bool = True  # depth/<ts>.png (uint16, metres * 5000) + depth.txt

@@ -3,7 +3,7 @@
 For tracker training ("rendered" pairs): real parallax, real occlusions by the
 boxes, exact ground-truth correspondences and visibility via ``pair.tracks``.
 Scenes are cached per worker (``pairs_per_scene`` consecutive seeds share one
-scene), so a pair costs two renders (~5 ms each at 320x256).
+scene), so a pair costs two renders.
 """
 
 from __future__ import annotations

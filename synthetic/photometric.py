@@ -67,7 +67,7 @@ def _normal_table() -> np.ndarray:
 
 def gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float) -> np.ndarray:
     """Fast N(0, sigma) noise (float32): random bytes through the Gaussian quantile table
-    (256 levels, tails cut at 2.9 sigma; 3x faster than ``standard_normal``)."""
+    (256 levels, tails cut at 2.9 sigma; faster than ``standard_normal``)."""
     n = int(np.prod(shape))
     idx = np.frombuffer(rng.bytes(n), np.uint8).reshape(shape)
     return np.take(_normal_table() * np.float32(sigma), idx)

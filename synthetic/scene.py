@@ -234,7 +234,7 @@ class SyntheticScene:
         """Image, inverse depth and quad-index buffers for ``pose`` (world_T_camera).
 
         ``antialias=s > 1`` renders the image at s times the size and box-filters it
-        down (anti-aliased edges, ~s^2 + 0.5 times the cost); depth and quad index
+        down (anti-aliased edges, about s^2 times the cost); depth and quad index
         stay exact at the pixel centres.
         """
         T = _pose(pose)

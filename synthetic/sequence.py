@@ -32,7 +32,7 @@ from synthetic.trajectory_profiles import camera_path, path_stats
 
 __all__ = ["render_sequence", "render_sequence_stats"]
 
-# the generator tag in synthetic.yaml (the older package path: renders stay byte-identical)
+# synthetic.yaml's generator tag, kept as it is so that equal configs keep rendering equal files
 GENERATOR = "vo_front.synthetic"
 
 
@@ -53,7 +53,7 @@ def _prepare(out: Path) -> None:
 
 
 # PNG encoding dominates the cost of writing a sequence; for noisy colour frames the
-# "up" filter + Huffman-only coding is ~25 % faster than the adaptive default, same size.
+# "up" filter + Huffman-only coding is faster than the adaptive default, at the same size.
 _PNG_RGB = [
     cv2.IMWRITE_PNG_COMPRESSION, 1,
     cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,

@@ -152,7 +152,7 @@ def load_photo(path: Path, rng: np.random.Generator, width: int, height: int) ->
     aspect = width / height
     cw, ch = (iw, int(round(iw / aspect))) if iw / ih < aspect else (int(round(ih * aspect)), ih)
     cw, ch = max(1, min(cw, iw)), max(1, min(ch, ih))
-    # crop 70..100 % of the largest crop of that aspect
+    # crop a random 0.7-1.0 of the largest crop of that aspect
     f = rng.uniform(0.7, 1.0)
     cw2, ch2 = max(1, int(cw * f)), max(1, int(ch * f))
     x0 = int(rng.integers(0, iw - cw2 + 1))
