@@ -14,6 +14,7 @@ import pytest
 
 from geometry.trajectory import read_tum
 from vo_front import cli
+from vo_front.config import VOConfig
 from vo_front.frontend import Frontend
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,94 +194,61 @@ def test_gt_mode_ignore_runs_without_ground_truth(sequence, tmp_path):
     assert m["frames"] == 4 and "ate_rmse" not in m
 
 
-def test_flow_outlier_option_reaches_the_frontend(sequence, tmp_path, capsys):
-    out = tmp_path / "flow"
-    args = [str(sequence), "--tracker", "klt", "--out", str(out), "--quiet", "--no-rerun"]
-    assert cli.main(args + ["--flow-outlier-px", "3", "--max-frames", "8"]) == 0
+def test_config_file_and_set_overrides_reach_the_run(sequence, tmp_path, capsys):
+    """Defaults, then --config, then --tracker, then --set; the resolved settings land in
+    config.yaml and in metrics.json's "config", and config.yaml runs the same again."""
+    settings = tmp_path / "settings.yaml"
+    settings.write_text("tracker:\n  name: klt\nfrontend:\n  redetect:\n    target_tracks: 120\n")
+    out = tmp_path / "run"
+    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "4", "--out", str(out)]
+    extra = ["--config", str(settings), "--set", "frontend.border_band=null"]
+    assert cli.main(args + extra + ["--set", "smoother.lag_keyframes=8"]) == 0
     m = json.loads((out / "metrics.json").read_text())
-    assert m["flow_outlier_px"] == 3.0 and m["frames"] == 8
-    with pytest.raises(SystemExit):
-        cli.build_parser().parse_args([str(sequence), "--flow-outlier-px", "-1"])
-    assert "positive" in capsys.readouterr().err
+    assert m["tracker"] == "klt" and m["config"]["tracker"]["name"] == "klt"
+    assert m["config"]["frontend"]["redetect"]["target_tracks"] == 120
+    assert m["config"]["frontend"]["border_band"] is None
+    assert m["config"]["smoother"]["lag_keyframes"] == 8
+    assert m["config"]["odometry"]["min_tracks"] == VOConfig().odometry.min_tracks
+    saved = VOConfig.load(out / "config.yaml")
+    assert saved.to_dict() == m["config"]
+    again = tmp_path / "again"
+    args_again = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "4"]
+    assert cli.main(args_again + ["--out", str(again), "--config", str(out / "config.yaml")]) == 0
+    assert (again / "trajectory.txt").read_text() == (out / "trajectory.txt").read_text()
+    # --tracker beats the file, --set beats --tracker
+    both = tmp_path / "both"
+    argv = args_again + ["--out", str(both), "--config", str(settings), "--tracker", "transformer"]
+    assert cli.main(argv + ["--set", "tracker.name=klt"]) == 0
+    assert json.loads((both / "metrics.json").read_text())["tracker"] == "klt"
 
 
-def test_motion_prior_option_reaches_the_frontend(sequence, tmp_path):
-    args = [str(sequence), "--tracker", "klt", "--quiet", "--no-rerun", "--max-frames", "4"]
-    for flags, expected in (([], False), (["--motion-prior"], True)):
-        out = tmp_path / str(expected)
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["motion_prior"] is expected
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--set", "frontend.no_such_key=1"], "unknown key 'frontend.no_such_key'"),
+        (["--set", "frontend.anchor_max_age=soon"], "frontend.anchor_max_age"),
+        (["--set", "tracker.name=orb"], "tracker.name must be"),
+        (["--set", "border_band"], "expected KEY=VALUE"),
+        (["--config", "missing.yaml"], "missing.yaml: cannot read it"),
+    ],
+)
+def test_bad_settings_are_one_line_exit_2(sequence, tmp_path, capsys, flags, message):
+    out = tmp_path / "run"
+    assert cli.main([str(sequence), "--quiet", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vo-front: error:") and message in err and "Traceback" not in err
+    assert not out.exists()  # nothing written before the settings are known to be good
 
 
-def test_outlier_rescue_option_reaches_the_frontend(sequence, tmp_path):
-    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for flags, expected in (([], False), (["--outlier-rescue"], True)):
-        out = tmp_path / str(expected)
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["outlier_rescue"] is expected
-    out = tmp_path / "klt"  # KLT has no fallback tracker to rescue with
-    assert cli.main(args + ["--tracker", "klt", "--out", str(out), "--outlier-rescue"]) == 0
-    assert json.loads((out / "metrics.json").read_text())["outlier_rescue"] is False
-
-
-def test_border_band_option_reaches_the_frontend(sequence, tmp_path, capsys):
-    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for flags, expected in (
-        ([], 12.0),
-        (["--border-band", "off"], None),
-        (["--border-band", "6"], 6.0),
+def test_a_bad_config_file_names_the_file_and_key(sequence, tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    for text, message in (
+        ("frontend: [1, 2\n", "not valid YAML"),
+        ("- 1\n- 2\n", "expected a mapping"),
+        ("odometry:\n  min_tracks: many\n", "odometry.min_tracks"),
+        ("frontend:\n  redetect:\n    target_tracks: 0\n", "target_tracks must be >= 1"),
     ):
-        out = tmp_path / str(expected)
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["border_band"] == expected
-    out = tmp_path / "klt"  # KLT has no fallback: recorded as off
-    assert cli.main(args + ["--tracker", "klt", "--out", str(out)]) == 0
-    assert json.loads((out / "metrics.json").read_text())["border_band"] is None
-    with pytest.raises(SystemExit):
-        cli.build_parser().parse_args([str(sequence), "--border-band", "-2"])
-    assert "'off'" in capsys.readouterr().err
-
-
-def test_entry_band_option_reaches_the_frontend(sequence, tmp_path):
-    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for name, flags, expected in (
-        ("default", [], 32.0),
-        ("off", ["--entry-band", "off"], None),
-        ("16", ["--entry-band", "16"], 16.0),
-        ("no-fallback", ["--border-band", "off"], None),  # entry births need the border KLT
-        ("klt", ["--tracker", "klt"], None),  # chained: new tracks on every frame anyway
-    ):
-        out = tmp_path / name
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["entry_band"] == expected, name
-
-
-def test_ocl_threshold_option_reaches_the_tracker(sequence, tmp_path, capsys):
-    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for name, flags, expected in (
-        ("default", [], "argmax"),
-        ("0.5", ["--ocl-threshold", "0.5"], 0.5),
-        ("argmax", ["--ocl-threshold", "argmax"], "argmax"),
-        ("klt", ["--tracker", "klt"], None),  # no OCL token
-    ):
-        out = tmp_path / name
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        assert json.loads((out / "metrics.json").read_text())["ocl_threshold"] == expected, name
-    for bad in ("0", "1.5", "often"):
-        with pytest.raises(SystemExit):
-            cli.build_parser().parse_args([str(sequence), "--ocl-threshold", bad])
-        assert "'argmax'" in capsys.readouterr().err
-
-
-def test_start_options_reach_the_frontend(sequence, tmp_path):
-    args = [str(sequence), "--quiet", "--no-rerun", "--max-frames", "3"]
-    for name, flags, velocity, neighbour in (
-        ("default", [], True, False),
-        ("no_velocity", ["--no-velocity-start"], False, False),
-        ("neighbour", ["--neighbour-start"], True, True),
-        ("klt", ["--tracker", "klt", "--neighbour-start"], False, False),  # chained, no polish
-    ):
-        out = tmp_path / name
-        assert cli.main(args + ["--out", str(out)] + flags) == 0
-        m = json.loads((out / "metrics.json").read_text())
-        assert (m["velocity_start"], m["neighbour_start"]) == (velocity, neighbour), name
+        bad.write_text(text)
+        assert cli.main([str(sequence), "--quiet", "--config", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert str(bad) in err and message in err, text

@@ -10,10 +10,10 @@ import pytest
 
 from geometry.camera import PinholeCamera
 from tracker.base import TrackStatus
-from tracker.klt import KLTConfig, KLTTracker
-from tracker.refine import RefineConfig
+from tracker.klt import KLTTracker
+from vo_front.config import FrontendConfig, TrackerConfig, VOConfig
 from vo_front.errors import VoFrontError
-from vo_front.frontend import Frontend, FrontendConfig
+from vo_front.frontend import Frontend
 from vo_front.redetect import RedetectConfig
 
 
@@ -59,9 +59,14 @@ def _world(seed: int = 0) -> np.ndarray:
 CAM = PinholeCamera(160, 120, 100.0, 100.0, 79.5, 59.5)
 
 
+def _config(tracker: str = "transformer", **frontend) -> VOConfig:
+    """A run's settings with these front-end fields and tracker."""
+    return VOConfig(frontend=FrontendConfig(**frontend), tracker=TrackerConfig(name=tracker))
+
+
 def _frontend(target: int = 150) -> tuple[Frontend, RecordingOdometry]:
     odo = RecordingOdometry()
-    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=target))
+    cfg = _config(tracker="klt", redetect=RedetectConfig(target_tracks=target))
     return Frontend(CAM, cfg, tracker=KLTTracker(), odometry=odo), odo
 
 
@@ -121,7 +126,7 @@ def test_redetection_fills_region_whose_tracks_were_lost():
     # New points keep the min distance from surviving tracks.
     old_pts = r2.tracks.pixels[~new]
     d = np.linalg.norm(r2.tracks.pixels[new][:, None] - old_pts[None], axis=2)
-    assert d.min() >= fe.config.redetect.min_distance - 0.5
+    assert d.min() >= fe.config.frontend.redetect.min_distance - 0.5
     assert len(r2.tracks) <= 200
 
 
@@ -155,7 +160,7 @@ def test_bad_frames_do_not_stop_the_frontend():
 def test_history_is_bounded():
     world = _world(3)
     odo = RecordingOdometry()
-    cfg = FrontendConfig(tracker="klt", max_history=4, redetect=RedetectConfig(target_tracks=50))
+    cfg = _config(tracker="klt", max_history=4, redetect=RedetectConfig(target_tracks=50))
     fe = Frontend(CAM, cfg, tracker=KLTTracker(), odometry=odo)
     for k in range(8):
         r = fe.process(world[40:160, 40 + k : 200 + k].copy(), 0.1 * k)
@@ -181,7 +186,7 @@ def test_pose_error_on_rendered_sequence(forward_sequence):
     from vo_front.sequences import open_sequence
 
     seq = open_sequence(forward_sequence)
-    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=300))
+    cfg = _config(tracker="klt", redetect=RedetectConfig(target_tracks=300))
     fe = Frontend(seq.camera, cfg)
     results = [fe.process(f.image, f.timestamp) for f in seq]
     assert all(r.pose is not None for r in results)
@@ -206,12 +211,12 @@ def test_learned_tracker_runs_through_the_same_path(forward_sequence):
     from vo_front.sequences import open_sequence
 
     seq = open_sequence(forward_sequence)
-    cfg = FrontendConfig(tracker="transformer", redetect=RedetectConfig(target_tracks=200))
+    cfg = _config(tracker="transformer", redetect=RedetectConfig(target_tracks=200))
     fe = Frontend(seq.camera, cfg)
     results = [fe.process(seq[i].image, seq[i].timestamp) for i in range(4)]
     assert fe.tracker.name != "klt"
-    assert fe.tracker.config.fb_check is False  # the front-end's choice (TRACKER_DEFAULTS)
-    override = FrontendConfig(tracker="transformer", tracker_options={"fb_check": True})
+    assert fe.tracker.config.fb_check is False  # LearnedConfig's default
+    override = VOConfig().override(["tracker.transformer.fb_check=true"])
     assert Frontend(seq.camera, override).tracker.config.fb_check is True
     assert len(results[0].tracks) > 50 and (results[0].tracks.status == "new").all()
     for r in results[1:]:
@@ -222,13 +227,13 @@ def test_learned_tracker_runs_through_the_same_path(forward_sequence):
 
 
 def test_sudden_cut_loses_tracks_then_recovers(forward_sequence, tmp_path):
-    from vo_front.sequences import open_sequence
     from synthetic import SyntheticConfig, render_sequence
+    from vo_front.sequences import open_sequence
 
     a = open_sequence(forward_sequence)
     other = SyntheticConfig(frames=24, width=320, height=240, profile="forward", seed=5)
     b = open_sequence(render_sequence(tmp_path / "other", other))
-    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=300))
+    cfg = _config(tracker="klt", redetect=RedetectConfig(target_tracks=300))
     fe = Frontend(a.camera, cfg)
     for i in range(30):
         before = fe.process(a[i].image, i / 30)
@@ -257,7 +262,7 @@ class _CountingKLT(KLTTracker):
         feats.frame = self.frame
         return feats
 
-    def track(self, prev, points, cur, predicted=None):
+    def track(self, prev, points, cur, predicted=None, guesses=None):
         self.calls.append((prev.frame, cur.frame, len(points)))
         return super().track(prev, points, cur, predicted)
 
@@ -265,7 +270,7 @@ class _CountingKLT(KLTTracker):
 def test_anchored_tracking_tracks_from_the_anchor_frame():
     world = _world(4)
     klt = _CountingKLT()
-    cfg = FrontendConfig(anchor_max_age=3, redetect=RedetectConfig(target_tracks=150))
+    cfg = _config(anchor_max_age=3, redetect=RedetectConfig(target_tracks=150))
     fe = Frontend(CAM, cfg, tracker=klt, odometry=RecordingOdometry())
     assert fe.anchored
     frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(7)]
@@ -284,13 +289,13 @@ def test_anchored_tracking_tracks_from_the_anchor_frame():
     first = {int(i): p for i, p in zip(r0.ids, r0.pixels, strict=True)}
     d = np.array([p - first[int(i)] for i, p in zip(last.ids[old], last.pixels[old], strict=True)])
     np.testing.assert_allclose(np.median(d, axis=0), [-12, 0], atol=0.3)
-    assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker(), odometry=None).anchored
+    assert not Frontend(CAM, _config(), tracker=KLTTracker(), odometry=None).anchored
 
 
 def test_anchored_tracking_is_one_tracker_call_per_frame_and_refills_on_anchors():
     world = _world(5)
     klt = _CountingKLT()
-    cfg = FrontendConfig(anchor_max_age=4, redetect=RedetectConfig(target_tracks=150))
+    cfg = _config(anchor_max_age=4, redetect=RedetectConfig(target_tracks=150))
     odo = RecordingOdometry()
     fe = Frontend(CAM, cfg, tracker=klt, odometry=odo)
     frames = [world[40:160, 20 + k : 180 + k].copy() for k in range(12)]
@@ -309,106 +314,13 @@ def test_anchored_tracking_is_one_tracker_call_per_frame_and_refills_on_anchors(
     assert np.isfinite(fe.table.anchor).all()
 
 
-def test_flow_outliers_flags_a_jump_among_smooth_steps():
-    from vo_front.frontend import flow_outliers
-
-    rng = np.random.default_rng(0)
-    pts = rng.uniform([0, 0], [640, 480], (300, 2)).astype(np.float32)
-    # smooth flow: a translation plus a small rotation about the image centre, 0.2 px noise
-    c = pts - [320, 240]
-    steps = np.stack([6 - 0.02 * c[:, 1], -2 + 0.02 * c[:, 0]], axis=1)
-    steps = (steps + rng.normal(0, 0.2, steps.shape)).astype(np.float32)
-    assert not flow_outliers(pts, steps, 8, 3.0).any()
-    jumped = steps.copy()
-    jumped[[5, 77]] += [5.0, 0.0]  # two wrong matches, 5 px off along x
-    assert np.flatnonzero(flow_outliers(pts, jumped, 8, 3.0)).tolist() == [5, 77]
-    assert not flow_outliers(pts[:9], jumped[:9], 8, 3.0).any()  # too few to judge
-
-
-def test_neighbour_flow_puts_a_wrong_match_where_its_neighbours_moved():
-    from vo_front.frontend import NEIGHBOUR_START_K, nearest_points, neighbour_flow
-
-    pts = np.array([[0, 0], [1, 0], [0, 2], [5, 5]], np.float32)
-    assert sorted(nearest_points(pts, 2, with_self=True)[0]) == [0, 1]
-    assert sorted(nearest_points(pts, 2, with_self=False)[0]) == [1, 2]
-    rng = np.random.default_rng(1)
-    anchor = rng.uniform([0, 0], [640, 480], (200, 2)).astype(np.float32)
-    current = anchor + np.float32([4.0, -3.0])
-    current[[7, 42]] += [6.0, 0.0]  # two wrong matches
-    moved = neighbour_flow(anchor, current)
-    np.testing.assert_allclose(moved, anchor + [4.0, -3.0], atol=1e-4)
-    assert np.isnan(neighbour_flow(anchor[:NEIGHBOUR_START_K], current[:NEIGHBOUR_START_K])).all()
-
-
-def test_frontend_ends_jumped_tracks_as_flow_outliers():
-    """A track the tracker moves 6 px off its neighbours ends with reason flow_outlier."""
-    from tracker.base import TrackOutput
-    from vo_front.tracks import EndReason
-
-    class JumpingKLT(KLTTracker):  # KLT, but track row 3 lands 6 px right of its match
-        def track(self, prev, points, cur, predicted=None):
-            out = super().track(prev, points, cur, predicted)
-            pts = out.points.copy()
-            pts[3] += [6.0, 0.0]
-            return TrackOutput(pts, out.status, out.confidence)
-
-    world = _world()
-    odo = RecordingOdometry()
-    cfg = FrontendConfig(
-        tracker="klt", redetect=RedetectConfig(target_tracks=150), flow_outlier_px=3.0
-    )
-    fe = Frontend(CAM, cfg, tracker=JumpingKLT(), odometry=odo)
-    first = fe.process(world[40:160, 20:180].copy(), 0.0)
-    second = fe.process(world[40:160, 22:182].copy(), 0.1)
-    reasons = dict(zip(second.ended.ids.tolist(), second.ended.reason.tolist(), strict=True))
-    assert reasons.get(int(first.tracks.ids[3])) == EndReason.FLOW_OUTLIER
-    assert list(reasons.values()).count(EndReason.FLOW_OUTLIER) == 1  # the smooth rest stays
-    assert int(first.tracks.ids[3]) not in odo.calls[-1][1].tolist()  # never reached geometry
-
-
-def test_motion_prior_is_the_last_step_and_new_tracks_take_the_median_step():
-    class PriorKLT(KLTTracker):
-        def __init__(self):
-            super().__init__()
-            self.priors: list[np.ndarray | None] = []
-
-        def track(self, prev, points, cur, predicted=None):
-            self.priors.append(None if predicted is None else predicted.copy())
-            return super().track(prev, points, cur, predicted)
-
-    world = _world(6)
-    frames = [world[40:160, 20 + 3 * k : 180 + 3 * k].copy() for k in range(4)]
-    klt = PriorKLT()
-    cfg = FrontendConfig(tracker="klt", motion_prior=True)
-    fe = Frontend(CAM, cfg, tracker=klt, odometry=RecordingOdometry())
-    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
-    assert np.isnan(klt.priors[0]).all()  # frame 1: no track has a step yet
-    before = results[1].tracks  # the table the frame-2 prior was made from
-    prior = klt.priors[1]
-    old = ~before.is_new
-    assert old.sum() > 50 and before.is_new.any()
-    np.testing.assert_allclose(prior[old], before.pixels[old] + before.velocity[old], atol=1e-4)
-    median = np.median(before.velocity[old], axis=0)
-    np.testing.assert_allclose(median, [-3.0, 0.0], atol=0.2)
-    np.testing.assert_allclose(prior[~old], before.pixels[~old] + median, atol=1e-4)
-    fe_off = Frontend(
-        CAM,
-        FrontendConfig(tracker="klt", motion_prior=False),
-        tracker=PriorKLT(),
-        odometry=RecordingOdometry(),
-    )
-    for k, img in enumerate(frames):
-        fe_off.process(img, 0.1 * k)
-    assert fe_off.tracker.priors == [None] * 3
-
-
 class _BlindTracker(KLTTracker):
     """A learned-tracker stand-in that calls every point occluded."""
 
     name = "blind"
     border_fallback = True
 
-    def track(self, prev, points, cur, predicted=None):
+    def track(self, prev, points, cur, predicted=None, guesses=None):
         out = super().track(prev, points, cur, predicted)
         out.status[:] = TrackStatus.OCCLUDED
         return out
@@ -417,7 +329,7 @@ class _BlindTracker(KLTTracker):
 @pytest.mark.parametrize("band", [12.0, None])
 def test_border_fallback_moves_edge_tracks_by_klt(band):
     world = _world(6)
-    cfg = FrontendConfig(border_band=band, redetect=RedetectConfig(target_tracks=200, border=2))
+    cfg = _config(border_band=band, redetect=RedetectConfig(target_tracks=200, border=2))
     fe = Frontend(CAM, cfg, tracker=_BlindTracker(), odometry=RecordingOdometry())
     frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(3)]
     first, second = (fe.process(img, 0.1 * k) for k, img in enumerate(frames[:2]))
@@ -436,81 +348,6 @@ def test_border_fallback_moves_edge_tracks_by_klt(band):
     assert len(near) >= 0.7 * np.count_nonzero(edge < band - 2)
     steps = np.array([kept[i] - p0[i] for i in near])
     np.testing.assert_allclose(np.median(steps, axis=0), [-2, 0], atol=0.1)
-
-
-class _JumpyTracker(KLTTracker):
-    """A learned-tracker stand-in whose points starting at x in [60, 100) jump 5 px right."""
-
-    name = "jumpy"
-    border_fallback = True
-
-    def track(self, prev, points, cur, predicted=None):
-        out = super().track(prev, points, cur, predicted)
-        jump = (points[:, 0] >= 60) & (points[:, 0] < 100)
-        out.points[jump, 0] += 5.0
-        return out
-
-
-class _PanOdometry(RecordingOdometry):
-    """Knows the truth (a 2 px pan to the left per frame, frames 0.1 s apart): rejects the
-    tracks more than 1 px off it."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.born: dict[int, tuple[int, np.ndarray]] = {}  # id -> frame, first position
-        self.frame = -1
-
-    def _agrees(self, ids, pixels) -> np.ndarray:
-        ok = []
-        for i, p in zip(ids.tolist(), pixels, strict=True):
-            frame, first = self.born.setdefault(i, (self.frame, p.copy()))
-            ok.append(np.linalg.norm(p - first - [-2.0 * (self.frame - frame), 0.0]) <= 1.0)
-        return np.array(ok, bool)
-
-    def update(self, timestamp, track_ids, pixels, normalized):
-        result = super().update(timestamp, track_ids, pixels, normalized)
-        self.frame = round(10 * timestamp)
-        result.inliers &= self._agrees(track_ids, pixels)
-        return result
-
-    def check_tracks(self, track_ids, normalized):
-        pixels = normalized * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
-        return self._agrees(np.asarray(track_ids), pixels)
-
-
-@pytest.mark.parametrize("rescue", [True, False])
-def test_outlier_rescue_keeps_wrong_matches_at_klt_positions(rescue):
-    """Tracks the odometry rejects go on where KLT's position agrees with the pose, and KLT
-    moves them until the next anchor (FrontendConfig.outlier_rescue); without the rescue
-    they end as outliers."""
-    world = _world(7)
-    cfg = FrontendConfig(outlier_rescue=rescue, redetect=RedetectConfig(target_tracks=200))
-    odo = _PanOdometry()
-    fe = Frontend(CAM, cfg, tracker=_JumpyTracker(), odometry=odo)
-    frames = [world[40:160, 40 + 2 * k : 200 + 2 * k].copy() for k in range(4)]
-    results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
-    p0 = dict(zip(results[0].tracks.ids.tolist(), results[0].tracks.pixels, strict=True))
-    jumped = [i for i, p in p0.items() if 60 <= p[0] < 100]
-    assert len(jumped) >= 20
-    ended = dict(zip(results[1].ended.ids.tolist(), results[1].ended.reason, strict=True))
-    if not rescue:
-        assert sum(ended.get(i) == "outlier" for i in jumped) >= 0.9 * len(jumped)
-        return
-    assert sum(i in ended for i in jumped) <= 0.1 * len(jumped)
-    for k in (1, 2, 3):  # at KLT's (true) positions, and the odometry keeps them after frame 1
-        pos = dict(zip(results[k].tracks.ids.tolist(), results[k].tracks.pixels, strict=True))
-        live = [i for i in jumped if i in pos]
-        assert len(live) >= 0.8 * len(jumped), k
-        steps = np.array([pos[i] - p0[i] for i in live])
-        np.testing.assert_allclose(np.median(steps, axis=0), [-2.0 * k, 0.0], atol=0.2)
-        assert np.abs(steps[:, 0] + 2.0 * k).max() < 1.0
-    assert "rescue" in results[1].timings_ms
-    for k in (2, 3):  # KLT moved them: the odometry was given the true positions
-        _, ids, pixels, _ = odo.calls[k]
-        handed = dict(zip(ids.tolist(), pixels, strict=True))
-        live = [i for i in jumped if i in handed]
-        assert len(live) >= 0.8 * len(jumped)
-        assert max(abs(handed[i][0] - p0[i][0] + 2.0 * k) for i in live) < 1.0
 
 
 def test_entering_keeps_points_the_flow_carries_in_from_their_edge():
@@ -543,9 +380,7 @@ def test_entry_births_start_tracks_where_content_comes_into_view(band):
     KLT moves them until the next anchor (FrontendConfig.entry_band); without it new tracks
     start only on anchor frames."""
     world = _world(8)
-    cfg = FrontendConfig(
-        entry_band=band, anchor_max_age=8, redetect=RedetectConfig(target_tracks=150)
-    )
+    cfg = _config(entry_band=band, anchor_max_age=8, redetect=RedetectConfig(target_tracks=150))
     fe = Frontend(CAM, cfg, tracker=_StandInTracker(), odometry=RecordingOdometry())
     frames = [world[40:160, 20 + 2 * k : 180 + 2 * k].copy() for k in range(10)]
     results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
@@ -575,99 +410,38 @@ def test_entry_births_start_tracks_where_content_comes_into_view(band):
     assert np.isfinite(fe.table.anchor[before]).all()
 
 
-@dataclass
-class _PolishedConfig(KLTConfig):
-    """A learned tracker's polish settings on a KLT config (what the velocity start needs)."""
+class _GuessRecordingKLT(KLTTracker):
+    """KLT, anchored, recording the guesses the front-end hands over."""
 
-    photometric_refine: bool = True
-    refine: RefineConfig = field(default_factory=RefineConfig)
-
-
-class _MismatchingTracker(KLTTracker):
-    """A learned-tracker stand-in (anchored, polished) whose points anchored at x in [60, 100)
-    are matched 5 px to the right from its third call on: a wrong match beyond the polish."""
-
-    name = "mismatching"
+    name = "guess-recording"
 
     def __init__(self) -> None:
-        super().__init__(_PolishedConfig())
-        self.calls = 0
+        super().__init__()
+        self.guesses: list[np.ndarray | None] = []
 
-    def track(self, prev, points, cur, predicted=None):
-        out = super().track(prev, points, cur, predicted)
-        self.calls += 1
-        if self.calls >= 2:
-            out.points[(points[:, 0] >= 60) & (points[:, 0] < 100), 0] += 5.0
-        return out
+    def track(self, prev, points, cur, predicted=None, guesses=None):
+        self.guesses.append(None if guesses is None else guesses.copy())
+        return super().track(prev, points, cur, predicted)
 
 
-@pytest.mark.parametrize("velocity_start", [True, False])
-def test_velocity_start_mends_wrong_matches_the_polish_cannot_reach(velocity_start):
-    """The polish from each track's constant-velocity position finds the true match where the
-    tracker's is a few px off, and the better-correlating one is kept
-    (FrontendConfig.velocity_start); without it the wrong matches stand. (The neighbour start
-    is off: the wrong matches fill a 40 px band, so their neighbours are wrong too.)"""
+def test_anchored_tracking_guesses_each_tracks_constant_velocity_position():
+    """The tracker gets each track's last position + last step as a second candidate (the
+    learned tracker polishes from it too), NaN for a track without a step yet."""
     world = _world(9)
-    cfg = FrontendConfig(
-        velocity_start=velocity_start,
-        neighbour_start=False,
-        redetect=RedetectConfig(target_tracks=150),
-    )
-    fe = Frontend(CAM, cfg, tracker=_MismatchingTracker(), odometry=RecordingOdometry())
-    assert fe.anchored and fe.velocity_start == velocity_start and not fe.neighbour_start
+    klt = _GuessRecordingKLT()
+    fe = Frontend(CAM, _config(anchor_max_age=8), tracker=klt, odometry=RecordingOdometry())
     frames = [world[40:160, 40 + 2 * k : 200 + 2 * k].copy() for k in range(4)]
     results = [fe.process(img, 0.1 * k) for k, img in enumerate(frames)]
-    p0 = dict(zip(results[0].tracks.ids.tolist(), results[0].tracks.pixels, strict=True))
-    mismatched = [i for i, p in p0.items() if 60 <= p[0] < 100]
-    assert len(mismatched) >= 20
-    for k in (2, 3):  # the pan moves every point 2 px to the left per frame
-        pos = dict(zip(results[k].tracks.ids.tolist(), results[k].tracks.pixels, strict=True))
-        live = [i for i in mismatched if i in pos]
-        assert len(live) >= 0.8 * len(mismatched)
-        err = np.array([pos[i][0] - p0[i][0] + 2.0 * k for i in live])
-        if velocity_start:
-            assert np.mean(np.abs(err) < 0.3) >= 0.9, k
-        else:
-            np.testing.assert_allclose(err, 5.0, atol=0.3)
-    assert not Frontend(CAM, FrontendConfig(), tracker=KLTTracker()).velocity_start  # chained
-
-
-class _ScatteredMismatchTracker(KLTTracker):
-    """A learned-tracker stand-in (anchored, polished) that matches every fourth point 5 px
-    to the right from its first call on: wrong matches of tracks too young for a velocity."""
-
-    name = "scattered"
-
-    def __init__(self) -> None:
-        super().__init__(_PolishedConfig())
-
-    def track(self, prev, points, cur, predicted=None):
-        out = super().track(prev, points, cur, predicted)
-        out.points[::4, 0] += 5.0
-        return out
-
-
-@pytest.mark.parametrize("neighbour_start", [True, False])
-def test_neighbour_start_mends_wrong_matches_of_young_tracks(neighbour_start):
-    """On the first tracked frame, where no track has a velocity yet, the polish from where
-    the neighbours' flow puts a track finds the true match of a wrong one, and the
-    better-correlating position is kept (FrontendConfig.neighbour_start); without it a
-    quarter of the matches stay 5 px off."""
-    world = _world(9)
-    cfg = FrontendConfig(
-        neighbour_start=neighbour_start, redetect=RedetectConfig(target_tracks=150)
-    )
-    fe = Frontend(CAM, cfg, tracker=_ScatteredMismatchTracker(), odometry=RecordingOdometry())
-    assert fe.anchored and fe.neighbour_start == neighbour_start
-    first, second = (
-        fe.process(world[40:160, 40 + 2 * k : 200 + 2 * k].copy(), 0.1 * k) for k in range(2)
-    )
-    p0 = dict(zip(first.tracks.ids.tolist(), first.tracks.pixels, strict=True))
-    live = [i for i in second.tracks.ids.tolist() if i in p0]
-    assert len(live) >= 0.8 * len(p0) >= 60
-    pos = dict(zip(second.tracks.ids.tolist(), second.tracks.pixels, strict=True))
-    err = np.array([pos[i][0] - p0[i][0] + 2.0 for i in live])  # the pan: 2 px to the left
-    if neighbour_start:
-        assert np.mean(np.abs(err) < 0.3) >= 0.95
-    else:
-        assert 0.2 <= np.mean(np.abs(err - 5.0) < 0.3) <= 0.3
+    assert fe.anchored and len(klt.guesses) == 3
+    assert np.isnan(klt.guesses[0]).all()  # frame 1: no track has a step yet
+    before = results[1].tracks  # the table the frame-2 guesses were made from
+    old = before.age >= 2
+    assert old.sum() > 50
+    expected = before.pixels[old] + before.velocity[old]
+    np.testing.assert_allclose(klt.guesses[1][old], expected, atol=1e-4)
+    np.testing.assert_allclose(np.median(before.velocity[old], axis=0), [-2, 0], atol=0.2)
+    assert np.isnan(klt.guesses[1][~old]).all()
+    chained = Frontend(CAM, _config("klt"), tracker=_GuessRecordingKLT(), odometry=None)
+    for k, img in enumerate(frames):
+        chained.process(img, 0.1 * k)
+    assert not chained.anchored and chained.tracker.guesses == [None] * 3

@@ -52,6 +52,38 @@ def test_tracks_a_known_shift(tracker):
     assert np.all((out.confidence >= 0) & (out.confidence <= 1))
 
 
+def test_guesses_mend_matches_beyond_the_polish(tracker, monkeypatch):
+    """Where the coarse match is 5 px off (beyond the polish's reach), the polish from a
+    guess near the truth ends on it and its better patch match wins; NaN guesses change
+    nothing, and a guess on a wrong spot loses to the right match."""
+    a, b, pts = shifted_pair(tracker)
+    truth = pts + [5.0, 3.0]
+    run = tracker._run
+
+    def off_by_five(*args, **kwargs):
+        pos, conf, is_ocl = run(*args, **kwargs)
+        return pos + np.float32([5.0, 0.0]), conf, is_ocl
+
+    monkeypatch.setattr(tracker, "_run", off_by_five)
+    wrong = tracker.track(a, pts, b)
+    ok = wrong.status == TrackStatus.TRACKED
+    assert ok.mean() > 0.8
+    assert np.median(np.linalg.norm(wrong.points[ok] - truth[ok], axis=1)) > 3.0
+    mended = tracker.track(a, pts, b, guesses=truth + 0.5)
+    err = np.linalg.norm(mended.points[ok] - truth[ok], axis=1)
+    assert np.mean(err < 0.5) > 0.9
+    unguessed = tracker.track(a, pts, b, guesses=np.full_like(pts, np.nan))
+    np.testing.assert_array_equal(unguessed.points, wrong.points)
+    monkeypatch.setattr(tracker, "_run", run)
+    right = tracker.track(a, pts, b)
+    decoy = tracker.track(a, pts, b, guesses=truth + [8.0, 0.0])
+    ok = right.status == TrackStatus.TRACKED
+    kept = np.linalg.norm(decoy.points[ok] - right.points[ok], axis=1) < 1e-3
+    assert kept.mean() > 0.9
+    with pytest.raises(TrackerInputError, match="guesses"):
+        tracker.track(a, pts, b, guesses=pts[:3])
+
+
 def test_motion_prior_bounds_the_search(tracker):
     """A prior at the truth keeps the tracks; a prior 56 px off leaves no point at its true
     match: each lands within search_radius of its prior or is rejected."""

@@ -34,13 +34,13 @@ class KLTConfig:
 
     win_size: int = 21  # LK window side (pixels)
     max_level: int = 3  # pyramid levels above the base image (4 levels in all)
-    max_iterations: int = 30
-    epsilon: float = 0.01
-    min_eig_threshold: float = 1e-4
+    max_iterations: int = 30  # LK iterations per level, at most
+    epsilon: float = 0.01  # LK stops when a step moves the point less than this (px)
+    min_eig_threshold: float = 1e-4  # LK drops points whose gradient matrix is this flat
     fb_check: bool = True  # track back to image 1 and compare
     fb_threshold: float = 1.0  # px: forward-backward error above this -> FB_FAILED
     quality_level: float = 0.01  # Shi-Tomasi: fraction of the best corner response
-    block_size: int = 3
+    block_size: int = 3  # Shi-Tomasi: neighbourhood of the corner response (px)
 
 
 @dataclass

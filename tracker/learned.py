@@ -50,12 +50,12 @@ class LearnedConfig:
     # photometric Lucas-Kanade polish of each tracked position (tracker.refine); it moves a
     # point at most refine.max_shift px, so the learned cell / OCL decision stands
     photometric_refine: bool = True
-    refine: RefineConfig = field(default_factory=RefineConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)  # the polish's settings
     # forward-backward check: track the predictions back to image 1 (coarse stage only) and
     # reject points that return farther than fb_threshold px. Off: in the front-end the
     # geometry catches the same tracks for less time (docs/design_decisions.md)
     fb_check: bool = False
-    fb_threshold: float = 12.0
+    fb_threshold: float = 12.0  # px a point may miss its start by on the way back
     # torch CPU threads (process-wide); 1 is robust on a shared CPU. None = torch's setting
     num_threads: int | None = 1
     # torch.compile the attention stack (inductor; needs a C++ compiler, compiles on load)
@@ -63,7 +63,7 @@ class LearnedConfig:
     # frames whose estimated noise std exceeds denoise_threshold grey levels (None = never)
     # are blurred by denoise_sigma px before the backbone (tracker.denoise)
     denoise_threshold: float | None = 2.0
-    denoise_sigma: float = 0.6
+    denoise_sigma: float = 0.6  # Gaussian blur sigma (px) of a noisy frame
     # with a motion prior (track(..., predicted=)), a point's coarse match is searched only
     # among the cells within search_radius px of its predicted position (the OCL token
     # competes as always), so it cannot jump to a look-alike across the image

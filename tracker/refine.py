@@ -36,14 +36,14 @@ class RefineConfig:
     # follows it better (docs/design_decisions.md)
     window: int = 11
     levels: int = 1  # pyramid levels above the full resolution (prior is already close)
-    iterations: int = 20
+    iterations: int = 20  # LK iterations per pyramid level, at most
     max_shift: float = 3.0  # px: a larger move from the prediction is rejected
     max_error: float = 30.0  # mean absolute patch difference (grey levels) above this -> keep
     compensate_brightness: bool = True  # map image 2 to image 1's gain / bias before LK
     # then an affine LK on a larger window from the translation result (None = off): the
     # patch's shear / scale across an anchor gap is modelled instead of absorbed as error
     affine_window: int | None = 21
-    affine_iterations: int = 10
+    affine_iterations: int = 10  # Gauss-Newton iterations of the affine fit, at most
 
 
 def brightness_map(
