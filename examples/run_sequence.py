@@ -1,9 +1,11 @@
 """Run the VO front-end on a sequence; with no argument, on the built-in synthetic one.
 
-    python examples/run_sequence.py [SEQ] [--tracker klt|transformer] [--max-frames N]
-                                    [--no-rerun] [--out DIR] [--overwrite]
+    python examples/run_sequence.py [SEQ] [--tracker transformer|klt] [--config FILE]
+                                    [--set KEY=VALUE ...] [--max-frames N]
+                                    [--out DIR] [--overwrite] [--no-rerun] [--quiet]
 
-The same program as the ``vo-front`` console script (see ``vo_front/cli.py``).
+The same program as the ``vo-front`` console script (``vo-front --help`` lists every
+option; see ``vo_front/cli.py``).
 """
 
 import sys

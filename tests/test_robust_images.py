@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from geometry.so3 import exp_so3
-from vo_front.frontend import Frontend, FrontendConfig
+from vo_front.config import FrontendConfig, TrackerConfig, VOConfig
+from vo_front.frontend import Frontend
 from vo_front.redetect import RedetectConfig
 from vo_front.tracks import EndReason
 
@@ -39,8 +40,8 @@ def world():
 
 
 def frontend(camera, tracker: str = "klt") -> Frontend:
-    cfg = FrontendConfig(tracker=tracker, redetect=RedetectConfig(target_tracks=150))
-    return Frontend(camera, cfg)
+    frontend = FrontendConfig(redetect=RedetectConfig(target_tracks=150))
+    return Frontend(camera, VOConfig(frontend=frontend, tracker=TrackerConfig(name=tracker)))
 
 
 def run(fe: Frontend, images) -> list:

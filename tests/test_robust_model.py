@@ -21,8 +21,8 @@ from tracker import create_tracker
 from tracker.base import TrackStatus
 from tracker.errors import CheckpointError, TrackerInputError
 from tracker.learned import LearnedTracker, shipped_weights
-from vo_front.errors import VoFrontError
-from vo_front.frontend import Frontend, FrontendConfig
+from vo_front.config import ConfigError, VOConfig
+from vo_front.frontend import Frontend
 
 
 # --- checkpoints -------------------------------------------------------------------------
@@ -34,7 +34,7 @@ def _expect_checkpoint_error(path, match: str) -> CheckpointError:
         create_tracker("transformer", weights=str(path))
     cam = PinholeCamera(64, 48, 50.0, 50.0, 31.5, 23.5)
     with pytest.raises(CheckpointError):
-        Frontend(cam, FrontendConfig(tracker="transformer", tracker_options={"weights": str(path)}))
+        Frontend(cam, VOConfig().override([f"tracker.transformer.weights={path}"]))
     assert issubclass(CheckpointError, ValueError)
     return info.value
 
@@ -211,7 +211,6 @@ def test_bad_tracker_arguments_raise_tracker_input_error(trackers, images, name)
         create_tracker("superglue")
 
 
-def test_frontend_with_a_bad_tracker_name_is_a_clean_error():
-    cam = PinholeCamera(64, 48, 50.0, 50.0, 31.5, 23.5)
-    with pytest.raises((TrackerInputError, VoFrontError), match="unknown tracker"):
-        Frontend(cam, FrontendConfig(tracker="sift"))
+def test_a_bad_tracker_name_is_a_clean_error():
+    with pytest.raises(ConfigError, match="tracker.name must be 'transformer' or 'klt'"):
+        VOConfig().override(["tracker.name=sift"])

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from geometry.so3 import exp_so3, log_so3
-from vo_front.frontend import Frontend, FrontendConfig
+from vo_front.config import FrontendConfig, TrackerConfig, VOConfig
+from vo_front.frontend import Frontend
 from vo_front.redetect import RedetectConfig
 
 FPS = 30.0
@@ -48,7 +49,8 @@ def grey(scene, pose: np.ndarray, i: int) -> np.ndarray:
 
 
 def run(scene, poses, images=None, target: int = 150) -> tuple[Frontend, list]:
-    cfg = FrontendConfig(tracker="klt", redetect=RedetectConfig(target_tracks=target))
+    frontend = FrontendConfig(redetect=RedetectConfig(target_tracks=target))
+    cfg = VOConfig(frontend=frontend, tracker=TrackerConfig(name="klt"))
     fe = Frontend(scene.camera, cfg)
     results = []
     for i, pose in enumerate(poses):
