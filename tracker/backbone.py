@@ -136,7 +136,7 @@ class XFeatBackbone(nn.Module):
 def fused_for_inference(backbone: XFeatBackbone) -> XFeatBackbone:
     """An inference copy: each ConvBlock's BatchNorm folded into its conv, channels-last.
 
-    The same function to float rounding (~1e-5 relative) and ~1.4x faster on a CPU; the
+    The same function to float rounding (~1e-5 relative) and faster on a CPU; the
     original is left untouched (training, which may fine-tune, keeps the BatchNorms).
     """
     fused = copy.deepcopy(backbone).eval()

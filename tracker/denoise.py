@@ -1,7 +1,6 @@
 """Sensor-noise estimate and the light pre-blur the learned tracker applies to noisy frames.
 
-The XFeat backbone's cell decisions degrade under additive noise (bsds_train, illumination
-level: noise alone costs ~20 of 512 correct points), and a Gaussian blur of sigma ~0.8 px
+The XFeat backbone's cell decisions degrade under additive noise, and a light Gaussian blur
 wins them back, but costs sub-pixel precision on clean images. So a frame is blurred only
 when its estimated noise is above a threshold (MODEL_CARD.md, "Noisy frames").
 """
@@ -20,13 +19,13 @@ def estimate_noise(image: np.ndarray) -> float:
     """Std of additive white noise in grey levels (J. Immerkaer, 1996), robust version.
 
     The median absolute operator response is used instead of the mean, so that edges and
-    texture inflate the estimate little (clean photos here: 0.25-0.75 grey levels).
+    texture inflate the estimate little.
     """
     if min(image.shape[:2]) < 3:
         return 0.0
     response = cv2.filter2D(image, cv2.CV_16S, _IMMERKAER)[1:-1, 1:-1]
     # |response| saturated at 255 (only noise above ~28 grey levels reads low): the median
-    # from a 256-bin histogram costs ~0.5 ms at 640x480, np.median ~3.5 ms
+    # of a 256-bin histogram is much cheaper than np.median
     magnitude = cv2.convertScaleAbs(response)
     counts = np.cumsum(cv2.calcHist([magnitude], [0], None, [256], [0, 256]).ravel())
     median = float(np.searchsorted(counts, 0.5 * counts[-1]))

@@ -12,7 +12,7 @@ Reads top to bottom like the forward pass:
 
 Identity initialisation: the projection starts as a scaled identity, the positional MLP
 and every layer's last LayerNorm gain at zero, so an untrained model scores image 2's
-cells exactly by XFeat descriptor cosine similarity (the measured baseline).
+cells exactly by XFeat descriptor cosine similarity: training starts from plain XFeat matching.
 """
 
 from __future__ import annotations
@@ -224,7 +224,7 @@ class FineRegressor(nn.Module):
     """Sub-pixel refinement: correlate the query's fine descriptor with a (2r+1)^2 window.
 
     Fine descriptors: a 1/4-resolution map W_a block2 + upsample(W_b descriptors), built
-    once per call in channels-last layout (grid_sample is ~2x faster on it), then sampled
+    once per call in channels-last layout (grid_sample is faster on it), then sampled
     bilinearly at the query and at the window positions.
     """
 

@@ -46,7 +46,7 @@ class TrainConfig:
     stage: str = "all"
     steps: int = 2000  # total optimizer steps (over all stages for ``all``)
     batch: int = 8
-    lr: float = 2e-4  # the OCL decision oscillated at >= 4e-4 in the probe
+    lr: float = 2e-4  # AdamW learning rate (higher rates make the OCL decision oscillate)
     fine_lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup: int = 50
@@ -59,8 +59,8 @@ class TrainConfig:
     val_every: int = 200
     save_minutes: float = 3.0
     seed: int = 0
-    threads: int = 1  # 2 threads ran 3-10x slower on the shared, loaded 2-core CPU
-    workers: int = 0  # pair generation is ~11 ms/pair, small next to a training step
+    threads: int = 1  # torch threads per process (more contend on a small shared CPU)
+    workers: int = 0  # DataLoader workers (pair generation is cheap next to a training step)
     bf16: bool = False
     model: dict = field(default_factory=dict)  # TransformerTracker config overrides
 
@@ -99,9 +99,8 @@ def coarse_losses(
 ) -> dict[str, torch.Tensor]:
     """Soft-target CE over the cells, CE on OCL for occluded points, position smooth-L1.
 
-    The CE is a per-point mean with occluded points weighted by ``ocl_weight``. (A mean per
-    group, tried first, gave the ~11 % occluded points the weight of all visible ones: after
-    200 steps 43 % of visible points were called OCL.)
+    The CE is a per-point mean with occluded points weighted by ``ocl_weight`` (a mean per
+    group would give the few occluded points the weight of all visible ones).
     """
     log_prob = out["log_prob"]
     finite = torch.isfinite(points2).all(-1)
@@ -261,7 +260,7 @@ def build_val(backbone: XFeatBackbone, cfg: TrainConfig, kind: str = "homography
 
 
 def lr_factor(step: int, total: int, warmup: int) -> float:
-    """Linear warm-up, then cosine decay to 10 %."""
+    """Linear warm-up, then cosine decay to 0.1 of the peak."""
     if step < warmup:
         return (step + 1) / warmup
     t = (step - warmup) / max(total - warmup, 1)

@@ -1,8 +1,8 @@
 """A tracker that reads the answer off a rendered sequence's ground truth.
 
 Running the front-end on it separates the odometry's error from the tracker's: with exact
-tracks the odometry alone is measured; with ``noise_px`` it shows how the odometry reacts
-to track noise of a known kind and size::
+tracks only the odometry's own error is left; with ``noise_px`` it shows how the odometry
+reacts to track noise of a known kind and size::
 
     from tracker.truth import TruthTracker
     cfg = VOConfig().override(["frontend.anchored=false"])
@@ -14,7 +14,7 @@ does this). New points are Shi-Tomasi corners, as for KLT.
 `CorrectedTracker` goes the other way: a real tracker decides which tracks live, end and
 are born, and the ground truth replaces some of its positions (all, only its wrong
 matches, or only its small errors), which says which part of its error costs the odometry
-what (``benchmarks/scale_drift.py --correct``).
+what (``experiments/scale_drift.py --correct``).
 """
 
 from __future__ import annotations

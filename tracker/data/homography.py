@@ -9,7 +9,7 @@ with ``c`` the image centre, ``t`` a translation (fraction of the image size),
 ``theta`` a rotation, ``s`` a scale (log-uniform), ``a`` an aspect change and
 ``P`` a projective term whose last row is ``(px / r, py / r, 1)``, ``r = max(W, H) / 2``,
 so ``|px|, |py| <= perspective`` is the largest change of the homogeneous scale at
-the image border (0.25: one side of the image shrinks by up to 25 % relative to the centre).
+the image border (0.25: one side of the image shrinks by up to a quarter relative to the centre).
 """
 
 from __future__ import annotations

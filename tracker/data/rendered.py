@@ -58,7 +58,7 @@ class RenderedMaker:
             if config.data_root is not None:
                 raise
         digest = hashlib.sha256(f"rendered/{split}/{seed}".encode()).digest()
-        # a base seed far from other splits / seeds, aligned to a scene boundary
+        # a base far from those of the other splits and dataset seeds, on a scene boundary
         self.base = (int.from_bytes(digest[:5], "little") // PAIRS_PER_SCENE) * PAIRS_PER_SCENE
 
     def __call__(
