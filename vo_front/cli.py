@@ -2,7 +2,7 @@
 
     vo-front [SEQ] [--tracker transformer|klt] [--config FILE] [--set KEY=VALUE ...]
              [--max-frames N] [--gt-mode require|trim|ignore]
-             [--out DIR] [--overwrite] [--no-rerun] [--quiet]
+             [--out DIR] [--overwrite] [--no-rerun] [--no-plots] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
 synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
@@ -10,7 +10,8 @@ Settings come from `vo_front.config.VOConfig`: its defaults, then ``--config`` (
 then ``--tracker``, then each ``--set section.key=value``.
 Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM),
 ``trajectory.online.txt``, ``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``),
-``config.yaml`` (the resolved settings) and ``metrics.json``.
+``config.yaml`` (the resolved settings), ``metrics.json``, and the figures
+``trajectory.png`` and ``errors.png`` (unless ``--no-plots``; `vo_front.plots`).
 Every file is written as the run goes, so a run stopped early (Ctrl-C, an error) leaves
 valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``. Ctrl-C
 or SIGTERM stops after the current frame, so all files hold the same frames; a second
@@ -48,6 +49,8 @@ OUTPUT_FILES = (
     "config.yaml",
     "metrics.json",
     "recording.rrd",
+    "trajectory.png",
+    "errors.png",
 )
 SYNTHETIC_FRAMES = 150
 SYNTHETIC_SIZE = (320, 240)  # width, height of the built-in sequence (keeps the main job short)
@@ -148,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace the outputs of an earlier run in --out"
     )
     out.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
+    out.add_argument(
+        "--no-plots", action="store_true", help="do not draw trajectory.png and errors.png"
+    )
     out.add_argument(
         "--quiet", action="store_true", help="no progress bar or summary (warnings still shown)"
     )
@@ -259,6 +265,11 @@ def run(args: argparse.Namespace) -> dict:
         from vo_front.rerun_log import RerunLogger
 
         observers.append(RerunLogger(out / "recording.rrd", seq.camera, recording_name=name))
+    plots = None
+    if not args.no_plots:
+        from vo_front.plots import PlotWriter
+
+        observers.append(plots := PlotWriter(out))
     observers.append(metrics)
 
     bar = _progress(n, args.quiet)
@@ -306,6 +317,8 @@ def run(args: argparse.Namespace) -> dict:
                     f"vo-front: warning: closing {type(obs).__name__} failed: {exc}",
                     file=sys.stderr,
                 )
+        for note in plots.notes if plots is not None else ():
+            print(f"vo-front: note: {note}", file=sys.stderr)
     summary = metrics.summary(partial=False)
     summary["out"] = str(out)
     return summary
