@@ -1,15 +1,17 @@
-"""Speed of the whole front-end: learned tracker vs KLT vs XFeat + LighterGlue (issue 6).
+"""Speed of the whole front-end: learned tracker vs KLT vs XFeat + LighterGlue.
 
     python benchmarks/speed.py --json out/speed.json                 # 300 frames, 640x480
     python benchmarks/speed.py --frames 30 --trackers klt --json /tmp/s.json
     python benchmarks/speed.py --frames 30 --trackers transformer --in-process \\
         --torch-profile out/speed_profile.txt                          # op-level profile
     python benchmarks/speed.py --trackers transformer --ours-config '{"compile": true}'
+    python benchmarks/speed.py --trackers klt --set frontend.anchored=true  # any VOConfig key
 
-A handheld synthetic sequence (``vo_front.synthetic``, ``--sequence-frames`` long, default
+A handheld synthetic sequence (``synthetic``, ``--sequence-frames`` long, default
 310) is rendered once into ``--cache`` (default ``out/speed_cache``) and reused; a shorter
 run takes its first frames. Each method runs `vo_front.Frontend` with the same settings
-(``--tracks`` target live tracks, default 512) through the same code path, with a
+(``--tracks`` target live tracks, default 512; ``--config FILE`` and ``--set KEY=VALUE`` as
+for ``vo-front``) through the same code path, with a
 `RerunLogger` writing an .rrd into a temporary folder (``--no-log`` drops it), so the
 per-frame latency is the front-end's ``timings_ms["total"]`` plus the logger's
 ``on_frame``. The first ``--warmup`` frames are not counted; frames are read from disk
@@ -50,6 +52,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+if __package__ in (None, ""):  # run as a file: the repo root holds the benchmarks package
+    sys.path.insert(0, str(ROOT))
 METHODS = ("transformer", "klt", "xfeat_lighterglue")
 OURS = "transformer"
 #: table columns: (label, JSON stage key) of the grouped per-stage medians
@@ -86,27 +90,24 @@ def render_cached(
     return path
 
 
-def build_tracker(name: str, threads: int | None, ours: dict | None = None):
-    """The tracker called ``name`` (``METHODS``) as the front-end builds it
-    (`vo_front.frontend.tracker_options`), with ``threads`` torch threads; ``ours``
-    overrides fields of the learned tracker's config (``--ours-config``)."""
+def build_tracker(name: str, threads: int | None, config):
+    """The tracker called ``name`` (``METHODS``) as the front-end builds it from ``config``
+    (a `VOConfig`), with ``threads`` torch threads."""
     if name == "xfeat_lighterglue":
-        from matcher_tracker import XFeatLighterGlueTracker
+        from benchmarks.matcher_tracker import XFeatLighterGlueTracker
 
         return XFeatLighterGlueTracker(num_threads=threads)
     from tracker.registry import create_tracker
 
     if name == "transformer":
-        from vo_front.frontend import tracker_options
-
-        options = tracker_options(name, {"num_threads": threads, **(ours or {})})
-        return create_tracker(name, **options)
+        settings = dataclasses.replace(config.tracker.transformer, num_threads=threads)
+        return create_tracker(name, config=settings)
     if name == "klt":
         if threads:
             import torch
 
             torch.set_num_threads(int(threads))
-        return create_tracker(name)
+        return create_tracker(name, config=config.tracker.klt)
     raise SystemExit(f"speed.py: error: unknown tracker {name!r}; use {', '.join(METHODS)}")
 
 
@@ -195,18 +196,16 @@ def run_method(
     seq_path: Path,
     frames: int,
     warmup: int,
-    tracks: int,
+    config,
     threads: int | None = 1,
     log: bool = True,
     torch_profile: Path | None = None,
-    anchored: bool | None = None,
-    ours: dict | None = None,
 ) -> dict:
-    """Run the front-end with tracker ``name`` over the first ``warmup + frames`` frames."""
+    """Run the front-end (settings ``config``, a `VOConfig`) with tracker ``name`` over the
+    first ``warmup + frames`` frames."""
     import torch
 
-    from vo_front.frontend import Frontend, FrontendConfig
-    from vo_front.redetect import RedetectConfig
+    from vo_front.frontend import Frontend
     from vo_front.sequences import open_sequence
 
     load = os.getloadavg()
@@ -216,16 +215,12 @@ def run_method(
         raise SystemExit(
             f"speed.py: error: {seq_path} has {len(seq)} frames, need more than --warmup {warmup}"
         )
-    tracker = build_tracker(name, threads, ours)
+    if name in ("transformer", "klt"):
+        config = config.override([f"tracker.name={name}"])
+    tracker = build_tracker(name, threads, config)
     clock = StageClock()
     instrument(tracker, clock)
-    fe = Frontend(
-        seq.camera,
-        FrontendConfig(
-            tracker=name, redetect=RedetectConfig(target_tracks=tracks), anchored=anchored
-        ),
-        tracker=tracker,
-    )
+    fe = Frontend(seq.camera, config, tracker=tracker)
     tmp = tempfile.TemporaryDirectory(prefix="speed_")
     logger = None
     if log:
@@ -378,7 +373,7 @@ def markdown(results: dict) -> str:
 
 
 def targets(results: dict) -> list[str]:
-    """The issue's targets as lines: ours / XFeat+LighterGlue <= 0.5, ours / KLT <= 8, 30 fps."""
+    """The speed targets as lines: ours / XFeat+LighterGlue <= 0.5, ours / KLT <= 8, 30 fps."""
     ours = results.get(OURS, {})
     if "ms_median" not in ours:
         return []
@@ -428,7 +423,17 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--ours-config",
         default="{}",
-        help='JSON overrides of the learned tracker config, e.g. {"compile": true}',
+        help="JSON overrides of the learned tracker config (tracker.transformer), e.g. "
+        '{"compile": true}',
+    )
+    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="VOConfig YAML")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting, e.g. frontend.anchored=false (repeatable; after the others)",
     )
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     args = p.parse_args(argv)
@@ -438,11 +443,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--ours-config: not JSON ({exc})")
     if not isinstance(args.ours, dict):
         p.error('--ours-config: expected a JSON object, e.g. {"compile": true}')
-    from tracker.learned import LearnedConfig
+    from vo_front.errors import VoFrontError
 
-    unknown = sorted(set(args.ours) - {f.name for f in dataclasses.fields(LearnedConfig)})
-    if unknown:
-        p.error(f"--ours-config: LearnedConfig has no field {', '.join(unknown)}")
+    try:
+        args.vo_config = run_config(args)
+    except VoFrontError as exc:
+        p.error(str(exc))
     names = [t.strip() for t in args.trackers.split(",") if t.strip()]
     bad = [t for t in names if t not in METHODS]
     if bad or not names:
@@ -453,6 +459,19 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--width / --height: at least 32 px")
     args.names = names
     return args
+
+
+def run_config(args: argparse.Namespace):
+    """The `VOConfig` of every method: ``--config``, then ``--tracks``, ``--anchored``,
+    ``--ours-config``, then ``--set``."""
+    from vo_front.config import VOConfig
+
+    config = VOConfig() if args.config is None else VOConfig.load(args.config)
+    own = [f"frontend.redetect.target_tracks={args.tracks}"]
+    if args.anchored != "auto":
+        own.append(f"frontend.anchored={'true' if args.anchored == 'on' else 'false'}")
+    own += [f"tracker.transformer.{k}={json.dumps(v)}" for k, v in args.ours.items()]
+    return config.override([*own, *args.overrides])
 
 
 def _child(args: argparse.Namespace, name: str, argv: list[str]) -> dict:
@@ -487,8 +506,6 @@ def _pass_through(argv: list[str]) -> list[str]:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
-    if str(Path(__file__).resolve().parent) not in sys.path:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
     info = machine_info()
     length = max(args.warmup + args.frames, args.sequence_frames)
     seq = render_cached(args.cache, length, args.width, args.height, args.profile, args.seed)
@@ -498,10 +515,8 @@ def main(argv=None) -> int:
         print(f"{name}: {args.frames} frames, load {os.getloadavg()[0]:.2f}", file=sys.stderr)
         if args.in_process:
             results[name] = run_method(
-                name, seq, args.frames, args.warmup, args.tracks, threads,
+                name, seq, args.frames, args.warmup, args.vo_config, threads,
                 log=not args.no_log, torch_profile=args.torch_profile,
-                anchored={"auto": None, "on": True, "off": False}[args.anchored],
-                ours=args.ours,
             )  # fmt: skip
         else:
             results[name] = _child(args, name, _pass_through(argv))
@@ -510,10 +525,11 @@ def main(argv=None) -> int:
         "command": "python benchmarks/speed.py " + " ".join(argv),
         "sequence": str(seq),
         "size": [args.width, args.height],
-        "target_tracks": args.tracks,
+        "target_tracks": args.vo_config.frontend.redetect.target_tracks,
         "warmup": args.warmup,
         "rerun_logging": not args.no_log,
         "ours_config": args.ours,
+        "config": args.vo_config.to_dict(),
         "in_process": bool(args.in_process),
         "machine": info,
         "git": git_state(),

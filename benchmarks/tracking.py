@@ -38,9 +38,16 @@ import cv2
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from baselines import EXTRA_METHODS, METHODS, Method, MethodUnavailable, build_method  # noqa: E402
+if __package__ in (None, ""):  # run as a file: the repo root holds the benchmarks package
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.baselines import (  # noqa: E402
+    EXTRA_METHODS,
+    METHODS,
+    Method,
+    MethodUnavailable,
+    build_method,
+)
 from tracker.data.homography import (  # noqa: E402
     LEVELS,
     HomographyLevel,
@@ -171,7 +178,7 @@ class QueryDetector:
                 np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2).astype(np.float32)
             )
         if self._tracker is None:
-            from baselines import xfeat_queries
+            from benchmarks.baselines import xfeat_queries
 
             return xfeat_queries(image, self.count)
         import torch.nn.functional as F

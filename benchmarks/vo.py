@@ -1,10 +1,8 @@
 """VO benchmark: the learned tracker vs KLT through the same front-end, on real and rendered data.
 
-    python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300] [--tracking M]
+    python benchmarks/vo.py [SEQ ...] [--trackers transformer,klt] [--frames 300]
                             [--size 480x360] [--profiles handheld,fast,illumination,occlusion]
-                            [--seed 0[,4,5 ...]] [--motion-prior] [--outlier-rescue]
-                            [--border-band PX|off] [--no-velocity-start]
-                            [--neighbour-start]
+                            [--seed 0[,4,5 ...]] [--config FILE] [--set KEY=VALUE ...]
                             [--cache DIR] [--out DIR] [--json OUT.json]
 
 Without SEQ it runs the real sequences in ``../shared/data/sequences`` (skipped with a
@@ -14,8 +12,10 @@ takes one seed or a comma-separated list (one sequence per profile and seed; wit
 a per-profile summary over the seeds follows the table, as one rendered sequence's ATE
 swings by tens of percent with small changes).
 Each (sequence, tracker) run goes through `vo_front.cli.run` (the same code path as
-``vo-front``), leaving its trajectory, tracks and metrics in ``--out/<seq>__<tracker>/``.
-Prints a markdown table; ``--json`` writes every run's metrics.
+``vo-front``), leaving its trajectory, tracks and metrics in ``--out/<seq>__<tracker>/``;
+``--config`` (a `vo_front.config.VOConfig` YAML file) and ``--set section.key=value``
+reach every run, as they do ``vo-front``. Prints a markdown table; ``--json`` writes every
+run's metrics.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import subprocess
 import sys
 import time
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,30 +68,18 @@ def run_one(
     seq: Path,
     tracker: str,
     out: Path,
-    max_frames: int | None,
-    tracking: str = "auto",
-    flow_outlier_px: float | None = None,
-    motion_prior: bool = False,
-    border_band: float | str | None = "default",
-    outlier_rescue: bool = False,
-    velocity_start: bool = True,
-    neighbour_start: bool = False,
-    ocl_threshold: float | None = None,
+    max_frames: int | None = None,
+    config: Path | None = None,
+    overrides: Sequence[str] = (),
 ) -> dict:
     """One front-end run through the CLI's code path; returns its metrics."""
     from vo_front import cli
 
     args = cli.build_parser().parse_args(
         [str(seq), "--tracker", tracker, "--out", str(out), "--overwrite", "--no-rerun", "--quiet"]
-        + ["--tracking", tracking]
-        + (["--motion-prior"] if motion_prior else [])
-        + (["--outlier-rescue"] if outlier_rescue else [])
-        + ([] if velocity_start else ["--no-velocity-start"])
-        + (["--neighbour-start"] if neighbour_start else [])
-        + ["--ocl-threshold", str(cli.ocl_label(ocl_threshold))]
+        + ([] if config is None else ["--config", str(config)])
+        + [a for text in overrides for a in ("--set", text)]
         + ([] if max_frames is None else ["--max-frames", str(max_frames)])
-        + ([] if flow_outlier_px is None else ["--flow-outlier-px", str(flow_outlier_px)])
-        + ([] if border_band == "default" else ["--border-band", str(border_band or "off")])
     )
     m = cli.run(args)
     lost = int(m.get("states", {}).get("lost", 0))
@@ -122,7 +111,7 @@ def table(rows: list[dict]) -> str:
 
 
 def comparison(rows: list[dict], a: str = "transformer", b: str = "klt") -> str:
-    """One line per sequence: tracker ``a`` against ``b`` on the issue's targets."""
+    """One line per sequence: tracker ``a`` against ``b``: ATE, track length, lost frames."""
     by = {(r["sequence"], r["tracker"]): r for r in rows if "error" not in r}
     out = []
     for seq in dict.fromkeys(r["sequence"] for r in rows):
@@ -188,23 +177,6 @@ def _weights_meta() -> dict:
         return {"error": str(exc)}
 
 
-def _frontend_meta() -> dict:
-    """The front-end settings that shape the runs (tracking policy, tracker overrides)."""
-    from vo_front.frontend import TRACKER_DEFAULTS, FrontendConfig
-
-    c = FrontendConfig()
-    return {
-        "tracker_defaults": TRACKER_DEFAULTS,
-        "anchor_max_age": c.anchor_max_age,
-        "anchor_min_share": c.anchor_min_share,
-        "target_tracks": c.redetect.target_tracks,
-        "entry_band": c.entry_band,
-        "entry_max_flow": c.entry_max_flow,
-        "velocity_start": c.velocity_start,
-        "neighbour_start": c.neighbour_start,
-    }
-
-
 def _git_commit() -> str:
     """HEAD, with "-dirty" when tracked files differ from it ("" outside a git checkout)."""
 
@@ -219,9 +191,6 @@ def _git_commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import band_arg, ocl_arg, ocl_label
-    from vo_front.frontend import FrontendConfig
-
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences (default: real + rendered)")
     p.add_argument("--trackers", default="transformer,klt", help="comma-separated tracker names")
@@ -230,54 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profiles", default=",".join(PROFILES), help="rendered profiles")
     p.add_argument("--seed", type=_seeds, default=[0], help="rendered seed(s), e.g. 0 or 0,4,5")
     p.add_argument("--max-frames", type=int, default=None, help="cap frames per run")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="VOConfig YAML")
     p.add_argument(
-        "--tracking",
-        choices=("auto", "anchored", "chained"),
-        default="auto",
-        help="front-end tracking mode (auto: anchored for the learned tracker, chained for KLT)",
-    )
-    p.add_argument(
-        "--motion-prior",
-        action="store_true",
-        help="front-end motion prior (vo-front --motion-prior; default off)",
-    )
-    p.add_argument(
-        "--outlier-rescue",
-        action="store_true",
-        help="front-end outlier rescue (vo-front --outlier-rescue; default off)",
-    )
-    p.add_argument(
-        "--no-velocity-start",
-        dest="velocity_start",
-        action="store_false",
-        help="front-end without the velocity start (vo-front --no-velocity-start)",
-    )
-    p.add_argument(
-        "--neighbour-start",
-        action="store_true",
-        help="front-end with the neighbour start (vo-front --neighbour-start; default off)",
-    )
-    p.add_argument(
-        "--flow-outlier-px",
-        type=float,
-        default=None,
-        metavar="PX",
-        help="front-end flow-outlier check (vo-front --flow-outlier-px; default off)",
-    )
-    p.add_argument(
-        "--border-band",
-        type=band_arg,
-        default=FrontendConfig.border_band,
-        metavar="PX|off",
-        help="front-end border fallback of the learned tracker (vo-front --border-band; "
-        f"default {FrontendConfig.border_band:g})",
-    )
-    p.add_argument(
-        "--ocl-threshold",
-        type=ocl_arg,
-        default=None,
-        metavar="P|argmax",
-        help="the learned tracker's OCL decision (vo-front --ocl-threshold; default argmax)",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting in every run, e.g. frontend.border_band=null (repeatable)",
     )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
@@ -285,11 +214,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-real", action="store_true", help="skip ../shared/data sequences")
     p.add_argument("--no-rendered", action="store_true", help="skip rendered sequences")
     args = p.parse_args(argv)
+    from tracker.errors import TrackerError
+    from vo_front.cli import resolve_config
+    from vo_front.errors import VoFrontError
+
+    try:  # the settings every run starts from; a bad key fails here, before any run
+        config = resolve_config(argparse.Namespace(**vars(args), tracker=None))
+    except VoFrontError as exc:
+        p.error(str(exc))
     # the code that runs: a commit made while the benchmark runs must not be recorded
     commit, started = _git_commit(), time.strftime("%Y-%m-%d %H:%M:%S")
-
-    from tracker.errors import TrackerError
-    from vo_front.errors import VoFrontError
 
     trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
     seqs: list[Path] = list(args.sequences)
@@ -311,20 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             try:
                 out = args.out / f"{seq.name}__{tr}"
-                row = run_one(
-                    seq,
-                    tr,
-                    out,
-                    args.max_frames,
-                    args.tracking,
-                    args.flow_outlier_px,
-                    args.motion_prior,
-                    args.border_band,
-                    args.outlier_rescue,
-                    velocity_start=args.velocity_start,
-                    neighbour_start=args.neighbour_start,
-                    ocl_threshold=args.ocl_threshold,
-                )
+                row = run_one(seq, tr, out, args.max_frames, args.config, args.overrides)
             except (VoFrontError, TrackerError) as exc:
                 row = {"sequence": seq.name, "tracker": tr, "error": str(exc)}
             except Exception as exc:  # a bug in one run: record it, run the others
@@ -352,17 +273,12 @@ def main(argv: list[str] | None = None) -> int:
             "rendered_size": list(args.size),
             "rendered_frames": args.frames,
             "rendered_seeds": args.seed,
-            "flow_outlier_px": args.flow_outlier_px,
-            "motion_prior": args.motion_prior,
-            "outlier_rescue": args.outlier_rescue,
-            "velocity_start": args.velocity_start,
-            "neighbour_start": args.neighbour_start,
-            "ocl_threshold": ocl_label(args.ocl_threshold),
-            "border_band": args.border_band,
+            "config_file": None if args.config is None else str(args.config),
+            "set": args.overrides,
+            "config": config.to_dict(),
             "started": started,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "transformer_weights": _weights_meta() if "transformer" in trackers else None,
-            "frontend": _frontend_meta(),
             "git_commit": commit,
         }
         doc = {

@@ -1,17 +1,14 @@
-"""benchmarks/noise_floor.py: the VO benchmark's sensitivity to a negligible perturbation."""
+"""experiments/noise_floor.py: the VO benchmark's sensitivity to a negligible perturbation."""
 
 from __future__ import annotations
 
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import noise_floor  # noqa: E402
+from experiments import noise_floor
 
 
 def test_summary_is_per_profile_over_log_ratios():

@@ -1,16 +1,13 @@
-"""benchmarks/scale_drift.py: landmark depth against the rendered depth maps."""
+"""experiments/scale_drift.py: landmark depth against the rendered depth maps."""
 
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import scale_drift  # noqa: E402
+from experiments import scale_drift
 
 
 def test_depth_ratio_is_estimated_over_true_depth():

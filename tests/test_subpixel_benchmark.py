@@ -1,13 +1,10 @@
-"""benchmarks/subpixel.py: the learned tracker's sub-pixel error by anchor gap and polish."""
+"""experiments/subpixel.py: the learned tracker's sub-pixel error by anchor gap and polish."""
 
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import subpixel  # noqa: E402
+from experiments import subpixel
 
 
 def test_polish_lowers_the_error_on_a_rendered_sequence(tmp_path, capsys):

@@ -1,17 +1,13 @@
-"""benchmarks/track_quality.py: the front-end's tracks scored against rendered truth."""
+"""experiments/track_quality.py: the front-end's tracks scored against rendered truth."""
 
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import track_quality  # noqa: E402
-
-from vo_front.tracks import EndReason  # noqa: E402
+from experiments import track_quality
+from vo_front.tracks import EndReason
 
 
 def test_tracks_are_scored_against_the_rendered_truth(tmp_path, capsys):
@@ -22,10 +18,12 @@ def test_tracks_are_scored_against_the_rendered_truth(tmp_path, capsys):
     )
     out = tmp_path / "quality.json"
     args = [str(seq), "--trackers", "klt,transformer", "--frames", "10", "--every", "2"]
+    args += ["--set", "frontend.max_history=32"]  # the default: --set reaches the runs
     assert track_quality.main([*args, "--json", str(out)]) == 0
     printed = capsys.readouterr().out
     assert printed.count("why tracks end") == 2 and printed.count("distance to the image edge") == 2
     doc = json.loads(out.read_text())
+    assert doc["set"] == ["frontend.max_history=32"]
     for name in ("klt", "transformer"):
         summary = doc[name]
         assert set(summary["ends"]) <= set(EndReason.ALL)

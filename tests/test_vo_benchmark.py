@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import vo  # noqa: E402
+from benchmarks import vo
 
 
 def test_seed_takes_one_or_a_list():
@@ -68,3 +65,33 @@ def test_git_commit_marks_a_modified_tree(tmp_path, monkeypatch):
     (tmp_path / "not_a_repo_at_all").mkdir()
     monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
     assert vo._git_commit() == ""
+
+
+def test_config_and_set_reach_every_run(tmp_path):
+    import json
+
+    from synthetic import SyntheticConfig, render_sequence
+
+    seq = render_sequence(
+        tmp_path / "seq", SyntheticConfig(frames=10, width=160, height=120, profile="handheld")
+    )
+    config = tmp_path / "run.yaml"
+    config.write_text("frontend:\n  max_history: 16\n")
+    out = tmp_path / "vo.json"
+    sets = ["frontend.border_band=null"]
+    argv = [str(seq), "--trackers", "klt", "--config", str(config), "--set", sets[0]]
+    assert vo.main([*argv, "--out", str(tmp_path / "runs"), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    (run,) = doc["runs"]
+    assert run["tracker"] == "klt" and run["config"]["tracker"]["name"] == "klt"
+    assert run["config"]["frontend"]["max_history"] == 16
+    assert run["config"]["frontend"]["border_band"] is None
+    assert doc["meta"]["set"] == sets and doc["meta"]["config_file"] == str(config)
+    assert doc["meta"]["config"]["frontend"]["border_band"] is None
+
+
+def test_an_unknown_setting_stops_before_any_run(capsys):
+    with pytest.raises(SystemExit) as exc:
+        vo.main(["--no-real", "--no-rendered", "--set", "frontend.no_such_key=1"])
+    assert exc.value.code == 2
+    assert "frontend.no_such_key" in capsys.readouterr().err

@@ -1,13 +1,14 @@
 """The front-end's tracks against rendered truth: why they end, and how far off they are.
 
-    python benchmarks/track_quality.py SEQ [--trackers transformer,klt] [--frames 150]
-                                           [--every 3] [--border-band PX|off] [--json OUT]
+    python experiments/track_quality.py SEQ [--trackers transformer,klt] [--frames 150]
+                                            [--every 3] [--set KEY=VALUE ...] [--json OUT]
 
-``SEQ`` is a rendered sequence (``python -m vo_front.synthetic``: it has depth maps). Each
+``SEQ`` is a rendered sequence (``python -m synthetic``: it has depth maps). Each
 tracker runs through the full front-end (odometry included, so geometric outliers end
 tracks as they do in a run). Every track's first position is carried through the rendered
 depth and poses, which gives its true position in every later frame and whether it is
-visible there. Two tables per tracker:
+visible there (``--set``: front-end settings, e.g. ``frontend.border_band=null``). Two
+tables per tracker:
 
 - why tracks end: count, median age, the share truly visible where they ended, of those the
   share within 16 px of the image edge, and their median error (a visible track that the
@@ -26,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+if __package__ in (None, ""):  # run as a file: the repo root holds the experiments package
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from subpixel import rendered_sequence  # noqa: E402  (benchmarks/, beside this script)
+from experiments.subpixel import rendered_sequence  # noqa: E402
 
 EDGE_BINS = ((0, 4), (4, 8), (8, 12), (12, 16), (16, 32), (32, None))
 NEAR_EDGE_PX = 16
@@ -53,17 +53,19 @@ def _truth_by_birth(truth, births: dict, ids: np.ndarray, frame: int):
     return pos, visible
 
 
-def measure(seq_path: Path, tracker: str, frames: int, every: int, border_band) -> dict:
-    """Per end reason: (age, visible, edge distance, error) rows; live: (error, edge distance)."""
-    from tracker.base import edge_distance
-    from vo_front.frontend import Frontend, FrontendConfig
-    from vo_front.sequences import open_sequence
+def measure(seq_path: Path, tracker: str, frames: int, every: int, overrides=()) -> dict:
+    """Per end reason: (age, visible, edge distance, error) rows; live: (error, edge distance).
+    ``overrides``: `VOConfig.override` assignments applied after the tracker's name."""
     from synthetic.tracks import SequenceGroundTruth
+    from tracker.base import edge_distance
+    from vo_front.config import VOConfig
+    from vo_front.frontend import Frontend
+    from vo_front.sequences import open_sequence
 
     seq, truth = open_sequence(seq_path), SequenceGroundTruth(seq_path)
     cam = seq.camera
     shape = (cam.height, cam.width)
-    frontend = Frontend(cam, FrontendConfig(tracker=tracker, border_band=border_band))
+    frontend = Frontend(cam, VOConfig().override([f"tracker.name={tracker}", *overrides]))
     births: dict[int, tuple[int, np.ndarray]] = {}
     ends: dict[str, list] = defaultdict(list)
     live = []
@@ -159,8 +161,8 @@ def table(name: str, summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vo_front.cli import band_arg
-    from vo_front.frontend import FrontendConfig
+    from vo_front.config import VOConfig
+    from vo_front.errors import VoFrontError
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequence", type=rendered_sequence, help="rendered sequence (with depth maps)")
@@ -168,18 +170,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=150, help="frames to run (from the first)")
     p.add_argument("--every", type=int, default=3, help="score the live tracks every N frames")
     p.add_argument(
-        "--border-band",
-        type=band_arg,
-        default=FrontendConfig.border_band,
-        help="FrontendConfig.border_band in px, or 'off' (default: the front-end's)",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a VOConfig setting, e.g. frontend.border_band=null (repeatable)",
     )
     p.add_argument("--json", type=Path, default=None, help="write the summaries here")
     args = p.parse_args(argv)
     if args.frames < 2 or args.every < 1:
         p.error("--frames must be >= 2 and --every >= 1")
-    doc = {"sequence": str(args.sequence), "frames": args.frames, "border_band": args.border_band}
+    try:
+        VOConfig().override(args.overrides)  # a bad key fails here, before any run
+    except VoFrontError as exc:
+        p.error(str(exc))
+    doc = {"sequence": str(args.sequence), "frames": args.frames, "set": args.overrides}
     for name in [t.strip() for t in args.trackers.split(",") if t.strip()]:
-        summary = summarise(measure(args.sequence, name, args.frames, args.every, args.border_band))
+        summary = summarise(measure(args.sequence, name, args.frames, args.every, args.overrides))
         doc[name] = summary
         print(table(name, summary) + "\n")
     if args.json:

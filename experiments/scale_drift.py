@@ -1,9 +1,9 @@
 """Where a monocular run loses its scale: landmark depth against the rendered depth maps.
 
-    python benchmarks/scale_drift.py SEQ [--tracker transformer|klt|truth] [--noise PX [--drift]]
+    python experiments/scale_drift.py SEQ [--tracker transformer|klt|truth] [--noise PX [--drift]]
                                          [--correct all|wrong|small] [--every 10] [--json OUT]
 
-``SEQ`` is a rendered sequence (``python -m vo_front.synthetic``: it has depth maps). For
+``SEQ`` is a rendered sequence (``python -m synthetic``: it has depth maps). For
 every frame, each landmark the front-end has for a live track gets a depth ratio: its
 depth in the estimated camera over the true depth at the track's pixel. Their median is
 the map's scale at that frame (constant for a run without scale drift). A landmark is
@@ -13,12 +13,12 @@ the older ones in the same frame says whether new landmarks are born at the map'
 frames, the scale, its change since the previous row, and the new-vs-old ratio.
 
 ``--tracker truth`` runs the odometry on the rendered ground-truth tracks
-(:class:`vo_front.synthetic.truth_tracker.TruthTracker`), exact or with ``--noise`` px of
+(:class:`tracker.truth.TruthTracker`), exact or with ``--noise`` px of
 Gaussian noise per axis (``--drift``: added to every frame-to-frame step, a random walk): the
 odometry's own share of the drift. ``--correct`` keeps a real tracker's tracks (which live,
 end, are born) and replaces its positions by the truth: all of them, only its wrong
 matches (> 2 px off) or only its small errors
-(:class:`vo_front.synthetic.truth_tracker.CorrectedTracker`). The last line gives the ATE
+(:class:`tracker.truth.CorrectedTracker`). The last line gives the ATE
 of the run.
 """
 
@@ -30,10 +30,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 def depth_ratios(result, depth: np.ndarray) -> dict[int, float]:
@@ -63,20 +59,23 @@ def make_frontend(
 ):
     """The front-end for ``tracker`` (``"truth"``: on the sequence's ground-truth tracks;
     ``correct``: the tracker's positions corrected by the truth, see `CorrectedTracker`)."""
-    from vo_front.frontend import Frontend, FrontendConfig
+    from tracker import create_tracker
+    from vo_front.config import VOConfig
+    from vo_front.frontend import Frontend
 
     if tracker != "truth":
+        config = VOConfig().override([f"tracker.name={tracker}"])
         if correct is None:
-            return Frontend(camera, FrontendConfig(tracker=tracker))
-        from tracker import create_tracker
+            return Frontend(camera, config)
         from tracker.truth import CorrectedTracker
 
-        corrected = CorrectedTracker(create_tracker(tracker), seq_path, correct)
-        return Frontend(camera, FrontendConfig(tracker=tracker), tracker=corrected)
+        real = create_tracker(tracker, config=config.tracker.selected)
+        return Frontend(camera, config, tracker=CorrectedTracker(real, seq_path, correct))
     from tracker.truth import TruthTracker
 
+    config = VOConfig().override(["tracker.name=klt", "frontend.anchored=false"])
     truth = TruthTracker(seq_path, noise_px=noise_px, drift=drift)
-    return Frontend(camera, FrontendConfig(tracker="klt", anchored=False), tracker=truth)
+    return Frontend(camera, config, tracker=truth)
 
 
 def run(
@@ -89,9 +88,9 @@ def run(
 ) -> tuple[list[dict], dict]:
     """Per frame: index, state, median depth ratio, and new / old landmark ratios; and the
     run's trajectory metrics (ATE after Sim(3) alignment, as ``vo-front`` reports them)."""
+    from synthetic.tracks import SequenceGroundTruth
     from vo_front.outputs import compute_metrics
     from vo_front.sequences import open_sequence
-    from synthetic.tracks import SequenceGroundTruth
 
     seq = open_sequence(seq_path)
     truth = SequenceGroundTruth(seq_path)

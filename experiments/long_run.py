@@ -1,9 +1,9 @@
 """Long-run stress test: thousands of rendered frames through `Frontend.process`, memory flat.
 
-    python benchmarks/long_run.py --frames 5000            # the issue's run (KLT, 160x120)
-    python benchmarks/long_run.py --frames 1000 --outputs  # + trajectory/tracks/metrics/.rrd
-    python benchmarks/long_run.py --frames 1000 --outputs rerun   # only the .rrd logger
-    python benchmarks/long_run.py --frames 500 --tracker transformer
+    python experiments/long_run.py --frames 5000            # KLT, 160x120
+    python experiments/long_run.py --frames 1000 --outputs  # + trajectory/tracks/metrics/.rrd
+    python experiments/long_run.py --frames 1000 --outputs rerun   # only the .rrd logger
+    python experiments/long_run.py --frames 500 --tracker transformer
 
 One scene is built once; every frame is rendered in memory from the camera path
 (``SyntheticScene.render`` + the renderer's sensor noise), so nothing is written per frame
@@ -59,7 +59,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--frames", type=int, default=5000)
     p.add_argument("--width", type=int, default=160)
     p.add_argument("--height", type=int, default=120)
-    p.add_argument("--profile", default="handheld", help="camera path (vo_front.synthetic)")
+    p.add_argument("--profile", default="handheld", help="camera path (synthetic)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--tracker", choices=("klt", "transformer"), default="klt")
     p.add_argument("--tracks", type=int, default=150, help="target live tracks")
@@ -81,10 +81,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from vo_front.frontend import Frontend, FrontendConfig
-    from vo_front.redetect import RedetectConfig
     from synthetic import SyntheticConfig, SyntheticScene, camera_path
     from synthetic.photometric import apply_photometric
+    from vo_front.config import VOConfig
+    from vo_front.frontend import Frontend
 
     cfg = SyntheticConfig(
         frames=args.frames,
@@ -97,10 +97,10 @@ def main(argv=None) -> int:
     scene = SyntheticScene.from_config(cfg)
     path = camera_path(cfg)
     print(f"scene built in {time.perf_counter() - t0:.1f} s; load {os.getloadavg()[0]:.2f}")
-    fe = Frontend(
-        scene.camera,
-        FrontendConfig(tracker=args.tracker, redetect=RedetectConfig(target_tracks=args.tracks)),
+    config = VOConfig().override(
+        [f"tracker.name={args.tracker}", f"frontend.redetect.target_tracks={args.tracks}"]
     )
+    fe = Frontend(scene.camera, config)
 
     observers: list = []
     tmp = None

@@ -1,15 +1,16 @@
 """Sub-pixel error of the learned tracker by anchor gap, with each photometric polish.
 
-    python benchmarks/subpixel.py SEQ [--anchors 0,40,...] [--gaps 1,3,6,10,15,19] [--json OUT]
+    python experiments/subpixel.py SEQ [--anchors 0,40,...] [--gaps 1,3,6,10,15,19] [--json OUT]
 
-``SEQ`` is a rendered sequence (``python -m vo_front.synthetic``: it has depth maps). On
+``SEQ`` is a rendered sequence (``python -m synthetic``: it has depth maps). On
 each anchor frame the tracker detects up to 512 points and tracks them straight into the
 frames ``gap`` later, as the anchored front-end does. Its positions are scored against the
 rendered truth with no polish (the model's own output), with the translation-only
 Lucas-Kanade polish, and with the translation + affine polish (the default,
-``RefineConfig.affine_window``). Only points the tracker keeps (TRACKED) and that are
-visible in truth count. Per gap and polish: the median error, the mean error of the points
-within 2 px (the sub-pixel part) and the share more than 2 px off (wrong matches).
+``RefineConfig.affine_window``). Only points the tracker keeps (TRACKED, with the
+forward-backward check) and that are visible in truth count. Per gap and polish: the
+median error, the mean error of the points within 2 px (the sub-pixel part) and the share
+more than 2 px off (wrong matches).
 """
 
 from __future__ import annotations
@@ -22,10 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
 POLISHES = ("none", "translation", "affine")
 
 
@@ -37,26 +34,26 @@ def _ints(text: str) -> list[int]:
 
 
 def rendered_sequence(text: str) -> Path:
-    """argparse type: a folder rendered by ``vo_front.synthetic`` (it has depth maps)."""
+    """argparse type: a folder rendered by ``synthetic`` (it has depth maps)."""
     path = Path(text)
     if not (path / "depth.txt").exists():
         raise argparse.ArgumentTypeError(
             f"{path}: not a rendered sequence (no depth.txt); render one with "
-            "python -m vo_front.synthetic --out DIR"
+            "python -m synthetic --out DIR"
         )
     return path
 
 
 def measure(seq_path: Path, anchors: list[int], gaps: list[int]) -> dict:
     """{gap: {polish: errors (px) of every scored point}} and the polish times (s)."""
+    from synthetic.tracks import SequenceGroundTruth
     from tracker.base import TrackStatus
     from tracker.refine import RefineConfig, refine_positions
     from tracker.registry import create_tracker
     from vo_front.sequences import open_sequence
-    from synthetic.tracks import SequenceGroundTruth
 
     truth, seq = SequenceGroundTruth(seq_path), open_sequence(seq_path)
-    tracker = create_tracker("transformer", photometric_refine=False)
+    tracker = create_tracker("transformer", photometric_refine=False, fb_check=True)
     configs = {"translation": RefineConfig(affine_window=None), "affine": RefineConfig()}
     errors = {g: {p: [] for p in POLISHES} for g in gaps}
     seconds = dict.fromkeys(configs, 0.0)

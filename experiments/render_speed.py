@@ -1,8 +1,8 @@
-"""Speed of the synthetic renderer (vo_front.synthetic) on this machine.
+"""Speed of the synthetic renderer (`synthetic`) on this machine.
 
-    python benchmarks/render_speed.py                 # 300 frames, 640x480, handheld
-    python benchmarks/render_speed.py --frames 100 --profiles handheld,fast,occlusion
-    python benchmarks/render_speed.py --gt-check      # + KLT vs ground-truth tracks
+    python experiments/render_speed.py                 # 300 frames, 640x480, handheld
+    python experiments/render_speed.py --frames 100 --profiles handheld,fast,occlusion
+    python experiments/render_speed.py --gt-check      # + KLT vs ground-truth tracks
 
 Prints a markdown table: scene build time; render-only frames/s (z-buffered
 rasterisation, ``SyntheticScene.render_buffers``); render + photometric (exposure,
@@ -62,7 +62,7 @@ def row(name: str, n: int, wall: float, cpu: float, note: str = "") -> str:
 
 def speed(frames: int, width: int, height: int, profiles: list[str], textures: str | None):
     print(
-        f"# vo_front.synthetic render speed, {width}x{height}, {frames} frames, "
+        f"# synthetic render speed, {width}x{height}, {frames} frames, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at the start\n"
     )
     print("| what | frames | seconds | frames/s | ms/frame | CPU ms/frame | note |")

@@ -1,10 +1,10 @@
 """The VO benchmark's noise floor: how much a run moves when nothing that matters changes.
 
-    python benchmarks/noise_floor.py [SEQ ...] [--profiles fast] [--seed 30[,31 ...]]
+    python experiments/noise_floor.py [SEQ ...] [--profiles fast] [--seed 30[,31 ...]]
                                      [--trackers transformer] [--noise-px 0.01] [--noise-seed 1]
                                      [--baseline VO.json] [--cache DIR] [--out DIR] [--json OUT]
 
-Each run goes through `benchmarks/vo.py`'s code path twice: as it is, and with Gaussian noise
+Each run goes through `benchmarks.vo`'s code path twice: as it is, and with Gaussian noise
 of ``--noise-px`` px per axis added to every track's undistorted position before the
 odometry (default 0.01 px, a tenth of the learned tracker's median error on the rendered
 sequences, drawn from ``--noise-seed``). Such a perturbation changes nothing a user would
@@ -34,11 +34,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for path in (ROOT, ROOT / "benchmarks"):
-    if str(path) not in sys.path:
-        sys.path.insert(0, str(path))
+if __package__ in (None, ""):  # run as a file: the repo root holds the benchmarks package
+    sys.path.insert(0, str(ROOT))
 
-import vo  # noqa: E402  (benchmarks/vo.py: rendering, one run, argument types)
+from benchmarks import vo  # noqa: E402  (rendering, one run, argument types)
 
 
 @contextlib.contextmanager
