@@ -144,8 +144,11 @@ class XFeatLighterGlueTracker(Tracker):
         prev: MatcherFeatures,
         points: np.ndarray,
         cur: MatcherFeatures,
-        predicted: np.ndarray | None = None,  # not used: the matcher searches every keypoint
+        predicted: np.ndarray | None = None,
+        guesses: np.ndarray | None = None,
     ) -> TrackOutput:
+        """LighterGlue matches of ``points`` among ``cur``'s keypoints; ``predicted`` and
+        ``guesses`` are not used (the matcher searches every keypoint)."""
         self._check_features(prev, "prev")
         self._check_features(cur, "cur")
         pts = check_points(points)

@@ -70,6 +70,8 @@ def make_frontend(
         from tracker.truth import CorrectedTracker
 
         real = create_tracker(tracker, config=config.tracker.selected)
+        # the border fallback's KLT would move the corrected positions near the edge again
+        config = config.override(["frontend.border_band=null"])
         return Frontend(camera, config, tracker=CorrectedTracker(real, seq_path, correct))
     from tracker.truth import TruthTracker
 

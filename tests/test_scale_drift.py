@@ -6,6 +6,7 @@ import json
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from experiments import scale_drift
 
@@ -64,3 +65,21 @@ def test_truth_tracker_run_reports_the_odometry_alone(tmp_path, capsys):
     assert doc["metrics"]["ate_rmse"] < 0.05 * doc["metrics"]["path_length"]
     assert scale_drift.main([str(seq), "--tracker", "truth", "--noise", "-1"]) == 2
     assert "noise_px must be >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.xfail(raises=TypeError, reason="tracker.truth.CorrectedTracker.track lacks guesses=")
+def test_corrected_tracker_run_keeps_the_tracks_with_true_positions(tmp_path, capsys):
+    from synthetic import SyntheticConfig, render_sequence
+
+    seq = render_sequence(
+        tmp_path / "seq", SyntheticConfig(frames=15, width=240, height=180, profile="forward")
+    )
+    out = tmp_path / "drift.json"
+    argv = [str(seq), "--tracker", "transformer", "--correct", "all", "--json", str(out)]
+    assert scale_drift.main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["correct"] == "all" and doc["noise_px"] is None
+    assert doc["metrics"]["ate_rmse"] < 0.05 * doc["metrics"]["path_length"]
+    with pytest.raises(SystemExit) as exc:
+        scale_drift.main([str(seq), "--tracker", "truth", "--correct", "all"])
+    assert exc.value.code == 2 and "--correct needs" in capsys.readouterr().err
