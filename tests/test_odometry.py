@@ -334,7 +334,7 @@ def test_short_tracks_before_initialisation_still_get_poses():
 def test_backward_map_extension_takes_the_ray_angle_it_is_given():
     """The initialisation window's frames before the map get landmarks from the posed frames:
     at the keyframes' least ray angle first, then at the refill's (fast motion past a far
-    scene, rendered fast seed 28: its first 7 frames kept the waiting pose without it)."""
+    scene: short tracks, small ray angles)."""
     rng = np.random.default_rng(0)
     X = rng.uniform([-4, -3, 18], [4, 3, 22], (60, 3))  # ~20 units away
     poses = {0: np.eye(4), 1: _pose(np.array([0.17, 0.0, 0.0]), 0.0)}  # ~0.5 deg rays
@@ -346,27 +346,26 @@ def test_backward_map_extension_takes_the_ray_angle_it_is_given():
         known[f] = (ids, Pc[:, :2] / Pc[:, 2:3])
     for angle, expected in ((0.75, 0), (0.3, 60)):
         odo = Odometry(CAM)
-        odo._extend_map(ids, known, poses, angle)
-        assert len(odo._landmarks) == expected, angle
-    np.testing.assert_allclose(np.stack([odo._landmarks[i] for i in ids]), X, rtol=1e-6)
+        odo._initializer._extend_map(ids, known, poses, angle)
+        assert len(odo.map.landmarks) == expected, angle
+    np.testing.assert_allclose(np.stack([odo.map.landmarks[i] for i in ids]), X, rtol=1e-6)
 
 
 def test_initialisation_window_tracks_without_a_landmark_keep_their_first_view():
     """After a first map too small for PnP to go on with (fewer tracked landmarks than
     ``refill_min_landmarks``), the window's tracks without a landmark have their oldest window
-    frame as first view, so the map refill can triangulate them on the next frames (rendered
-    fast seed 27: without it the map starved after initialising and tracking was lost)."""
+    frame as first view, so the map refill can triangulate them on the next frames."""
     poses = _motion("move_stop", 40, step=0.03)
     frames = make_tracks(poses, seed=3, noise_px=0.3, end_prob=0.08, surround=True)
     odo = Odometry(CAM)
     n = next(i for i, f in enumerate(frames) if odo.update(*f).message.startswith("initialised"))
     ids = frames[n][1]
-    unmapped = [int(t) for t in ids if int(t) not in odo._landmarks]
+    unmapped = [int(t) for t in ids if int(t) not in odo.map.landmarks]
     seen_before = [t for t in unmapped if any(t in frames[j][1] for j in range(n))]
     assert len(ids) - len(unmapped) < odo.config.refill_min_landmarks
     assert n > 3 and len(seen_before) > 10
     for t in seen_before:
-        frame, uv = odo._first_view[t]
+        frame, uv = odo.map.first_view[t]
         first = min(j for j in range(n) if t in frames[j][1])
         assert frame < n and frame >= first  # a posed window frame, the oldest possible
         k = int(np.flatnonzero(frames[frame][1] == t)[0])
@@ -374,9 +373,9 @@ def test_initialisation_window_tracks_without_a_landmark_keep_their_first_view()
 
 
 def test_every_frame_of_a_long_initialisation_window_gets_a_pose():
-    """Regression: trimming the waiting window to ``init_max_frames`` sliced with a negative
-    start once it held more than half of them, so frames 1-8 of a 38-frame wait (rendered
-    handheld seed 10, exact tracks) were dropped and kept the rotation-only waiting pose."""
+    """Trimming the waiting window to ``init_max_frames`` keeps every frame of a long wait
+    (a slice with a negative start once dropped the oldest ones, which then kept the
+    rotation-only waiting pose)."""
     poses = _motion("move_stop", 90, step=0.008)  # slow: the map waits 41 frames
     frames = make_tracks(poses, seed=4, noise_px=0.1, end_prob=0.0)
     odo, results = run(frames)
@@ -390,7 +389,7 @@ def test_every_frame_of_a_long_initialisation_window_gets_a_pose():
 
 
 def test_noisy_tracks_scale_the_thresholds():
-    """2 px track noise: fixed thresholds (tuned for ~0.5 px) drop a third of the good tracks,
+    """2 px track noise: fixed thresholds (set for ~0.5 px tracks) drop a third of the good tracks,
     the measured noise scales them up and keeps the accuracy."""
     poses = _motion("orbit", 60)
     frames = make_tracks(poses, noise_px=2.0, seed=2)
@@ -418,7 +417,7 @@ def test_bad_input_raises_value_error():
 
 def test_config_defaults_and_validation():
     cfg = OdometryConfig()
-    assert cfg.ransac_threshold_px > 0 and cfg.smoother.lag_keyframes >= 2
+    assert cfg.ransac_threshold_px > 0 and cfg.min_tracks >= 5
     with pytest.raises(ValueError, match="ransac_threshold_px"):
         OdometryConfig(ransac_threshold_px=0)
     with pytest.raises(ValueError, match="min_pnp_points"):
@@ -427,6 +426,19 @@ def test_config_defaults_and_validation():
         OdometryConfig(init_multiview_margin=1.5)
     with pytest.raises(ValueError, match="camera must be"):
         Odometry(object())
+
+
+def test_smoother_settings_reach_the_smoother():
+    """The smoother section is Odometry's third argument (None: the defaults)."""
+    from geometry.smoother import KeyframeSmoother, SmootherConfig
+    from geometry.window_ba import WindowBundleAdjuster
+
+    assert Odometry(CAM).smoother_config == SmootherConfig()
+    frames = make_tracks(_motion("orbit", 30))
+    for backend, kind in (("window", WindowBundleAdjuster), ("batch", KeyframeSmoother)):
+        odo = Odometry(CAM, OdometryConfig(), SmootherConfig(backend=backend))
+        results = [odo.update(*f) for f in frames]
+        assert results[-1].state == "tracking" and isinstance(odo._smoother, kind), backend
 
 
 def _klt_run(path, target=512):
@@ -461,7 +473,6 @@ def _klt_run(path, target=512):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "name, bound_m",
-    # measured 0.32 cm / 0.95 cm; KLT + unit-step E chaining gave 1.9 / 3.5 cm (DESIGN.md)
     [("tum_fr2_desk_20", 0.007), ("kitti00_0100_0119", 0.02)],
 )
 def test_real_sequences_with_klt(name, bound_m):
@@ -490,9 +501,8 @@ def _stationary_then_moving(n_still: int, n_move: int, kept_from_first: int = 40
 
 
 def test_full_initialisation_window_keeps_its_reference_frame():
-    """Regression (KeyError in _resolve_window at frame 196 / reference 136 on the rendered
-    handheld sequence): with the waiting window full, the reference chosen for a frame was its
-    oldest frame, which the frame's own append then pushed out of the window."""
+    """With the waiting window full, the reference chosen for a frame stays in the window
+    (its oldest frame once was, and the frame's own append pushed it out: a KeyError)."""
     cfg = OdometryConfig(init_max_frames=5)
     poses, frames = _stationary_then_moving(12, 14)
     odo, results = run(frames, cfg)
@@ -519,8 +529,8 @@ def test_internal_error_resets_to_lost_instead_of_raising(monkeypatch):
     before = odo.trajectory().poses
 
     def broken(self, index, timestamp, ids, nrm, inliers, timings):
-        self._add_frame(timestamp, np.eye(4), None)  # leaves a half-made frame behind
-        self._new_keyframe(index - 5, np.eye(4), ids, nrm)  # and a keyframe of an older frame
+        self.map.add_frame(timestamp, np.eye(4), None)  # leaves a half-made frame behind
+        self.map.new_keyframe(index - 5, np.eye(4), ids, nrm)  # and a keyframe of an older frame
         raise KeyError(12345)
 
     monkeypatch.setattr(Odometry, "_track", broken)
@@ -545,7 +555,7 @@ def test_map_refill_keeps_tracking_when_the_landmarks_run_out(refill):
     odo = Odometry(CAM, OdometryConfig(refill_min_landmarks=refill))
     results = [odo.update(*f) for f in frames[:50]]
     assert results[-1].state == "tracking"
-    odo._landmarks.clear()  # the map ran out
+    odo.map.landmarks.clear()  # the map ran out
     results += [odo.update(*f) for f in frames[50:]]
     states = [r.state for r in results[50:]]
     if refill == 0:
@@ -567,8 +577,8 @@ def test_fallback_coasts_at_the_last_velocity(coast):
     odo = Odometry(CAM, OdometryConfig(fallback_velocity=coast))
     results = [odo.update(*f) for f in frames[:40]]
     assert results[-1].state == "tracking"
-    odo._landmarks.clear()  # the map and the tracks' first views are gone: PnP must fail
-    odo._first_view.clear()
+    odo.map.landmarks.clear()  # the map and the tracks' first views are gone: PnP must fail
+    odo.map.first_view.clear()
     fallback = odo.update(*frames[40])
     assert fallback.state == "rotation"
     c = odo.trajectory().positions[35:40]  # their best (smoothed) poses, as the coasting uses
@@ -592,8 +602,8 @@ def test_refill_parallax_sets_how_short_a_baseline_reseeds_the_map(parallax):
     for f in frames[:40]:
         odo.update(*f)
     _, ids, _, nrm = frames[37]
-    odo._landmarks.clear()  # the map ran out; every track was first seen 3 frames ago
-    odo._first_view = {int(t): (37, n.copy()) for t, n in zip(ids, nrm, strict=True)}
+    odo.map.landmarks.clear()  # the map ran out; every track was first seen 3 frames ago
+    odo.map.first_view = {int(t): (37, n.copy()) for t, n in zip(ids, nrm, strict=True)}
     first = odo.update(*frames[40])
     if parallax < 0.5:
         assert first.state == "tracking"
@@ -604,35 +614,6 @@ def test_refill_parallax_sets_how_short_a_baseline_reseeds_the_map(parallax):
         assert first.state == "lost"
 
 
-def test_check_tracks_accepts_true_positions_and_rejects_moved_ones():
-    """``check_tracks`` (the front-end's outlier rescue asks it) passes the last frame's true
-    positions, mapped or not, and fails them 6 px off (tracks without a landmark: across
-    their epipolar line); without a map it passes nothing."""
-    poses = _motion("orbit", 30)
-    frames = make_tracks(poses, noise_px=0.2, seed=2)
-    odo = Odometry(CAM)
-    assert not odo.check_tracks(frames[0][1], frames[0][3]).any()  # no map yet
-    for f in frames:
-        odo.update(*f)
-    assert odo.state == "tracking"
-    _, ids, px, nrm = frames[-1]
-    mapped = np.array([int(i) in odo._landmarks for i in ids])
-    first = np.array([int(i) in odo._first_view for i in ids]) & ~mapped
-    assert mapped.sum() > 50 and first.sum() > 5
-    ok = odo.check_tracks(ids, nrm)
-    assert ok[mapped].mean() > 0.95 and ok[first].mean() > 0.9
-    moved = nrm + np.array([0.0, 6.0]) / CAM.fx  # mapped: any 6 px shift
-    for j in np.flatnonzero(first):  # unmapped: 6 px across the true epipolar line
-        frame, uv = odo._first_view[int(ids[j])]
-        rel = np.linalg.inv(poses[-1]) @ poses[frame]
-        line = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3]) @ np.append(uv, 1.0)
-        moved[j] = nrm[j] + 6.0 / CAM.fx * line[:2] / np.linalg.norm(line[:2])
-    bad = odo.check_tracks(ids, moved)
-    assert bad[mapped].mean() < 0.05 and bad[first].mean() < 0.2
-    unknown = odo.check_tracks(np.array([10**6]), nrm[:1])
-    assert not unknown.any()  # no landmark and no first view: cannot be tested
-
-
 def _angle(u: np.ndarray, v: np.ndarray) -> float:
     c = abs(float(u @ v)) / (np.linalg.norm(u) * np.linalg.norm(v))
     return float(np.degrees(np.arccos(min(c, 1.0))))
@@ -640,9 +621,9 @@ def _angle(u: np.ndarray, v: np.ndarray) -> float:
 
 @pytest.mark.parametrize("multiview", [False, True])
 def test_first_map_is_the_one_the_window_fits(monkeypatch, multiview):
-    """A wrong two-view pose ranked first (as RANSAC's pose was on rendered fast validation
-    seed 11, scoring about as well as the truth) makes a wrong first map unless the other
-    candidates' maps are checked against the whole window (``init_multiview_ratio``)."""
+    """A wrong two-view pose ranked first (scoring about as well as the truth) makes a wrong
+    first map unless the other candidates' maps are checked against the whole window
+    (``init_multiview_ratio``)."""
     real = epipolar.relative_pose_candidates
     injected = []
 

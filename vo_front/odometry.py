@@ -20,13 +20,13 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
    with the track noise measured from the PnP residuals. When few tracked points have a
    landmark (a fast pan outruns keyframe triangulation: tracks die before two keyframes see
    them), the others are first triangulated between their first view and the previous frame,
-   both posed (down to a 0.3 deg ray angle where the camera moved enough for it at the
-   scene's depth), so the map keeps its scale instead of being lost and re-initialised;
+   both posed (at a lower ray angle where the camera moved enough for it at the scene's
+   depth), so the map keeps its scale instead of being lost and re-initialised;
 4. a keyframe is made on parallax, track loss or a frame gap; new landmarks are triangulated
-   there from their oldest keyframe observation, a gtsam bundle adjustment over the last
-   keyframes (:mod:`geometry.window_ba`; a fixed-lag smoother, :mod:`geometry.smoother`, is
-   the alternative) refines keyframe poses and landmarks, and the frames since the previous
-   keyframe are re-localised against the smoothed landmarks;
+   there from their oldest keyframe observation, the smoother (by default the bundle
+   adjustment over the last keyframes of :mod:`geometry.window_ba`; a fixed-lag smoother,
+   :mod:`geometry.smoother`, is the alternative) refines keyframe poses and landmarks, and the
+   frames since the previous keyframe are re-localised against the smoothed landmarks;
 5. tiny flow against the keyframe is "stationary" (the keyframe's pose is kept); turning with a
    camera centre that stays put (relative to the scene depth) is "rotation" (with too few
    landmarks for PnP: the fitted rotation, the centre moving on at the last frames' velocity,
@@ -40,8 +40,8 @@ coordinates) and returns the frame's ``world_T_camera`` with an outlier mask. Pe
 ``trajectory()`` returns every frame's best pose: smoothed keyframes, non-keyframes as their
 relative pose to their keyframe composed onto its smoothed pose.
 
-Step 2 lives in :mod:`vo_front.odometry_init`, the configuration and the per-frame records
-in :mod:`vo_front.odometry_base`.
+The frames, keyframes and landmarks live in one :class:`~vo_front.odometry_base.MapState`;
+step 2 is the :class:`~vo_front.odometry_init.Initializer`, which works on that same state.
 """
 
 from __future__ import annotations
@@ -52,28 +52,40 @@ import cv2
 import numpy as np
 
 from geometry import epipolar
-from geometry.smoother import KeyframeSmoother, make_smoother
+from geometry.smoother import KeyframeSmoother, SmootherConfig, make_smoother
+from geometry.so3 import se3_inverse
 from geometry.window_ba import WindowBundleAdjuster
 from vo_front.odometry_base import (
+    MapState,
     OdometryConfig,
     OdometryResult,
-    _angle_deg,
-    _Frame,
-    _inv,
-    _Keyframe,
-    _match,
+    View,
+    match_ids,
+    rotation_angle_deg,
 )
-from vo_front.odometry_init import Initialisation
+from vo_front.odometry_init import Initializer
 
 __all__ = ["Odometry", "OdometryConfig", "OdometryResult"]
 
 
-class Odometry(Initialisation):
-    """Frame-by-frame monocular odometry; see the module docstring."""
+class Odometry:
+    """Frame-by-frame monocular odometry; see the module docstring.
 
-    def __init__(self, camera, config: OdometryConfig | None = None):
+    ``map`` (:class:`~vo_front.odometry_base.MapState`) holds the frames, keyframes and
+    landmarks; the initialiser works on the same instance until a map exists.
+    """
+
+    def __init__(
+        self,
+        camera,
+        config: OdometryConfig | None = None,
+        smoother: SmootherConfig | None = None,
+    ):
+        """``camera``: a :class:`geometry.camera.Camera` (its ``K`` gives the focal length);
+        ``config`` / ``smoother``: the odometry's and the smoother's settings (None: defaults)."""
         self.camera = camera
         self.config = config or OdometryConfig()
+        self.smoother_config = smoother or SmootherConfig()
         K = np.asarray(getattr(camera, "K", None), dtype=np.float64)
         if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0):
             raise ValueError(
@@ -82,25 +94,26 @@ class Odometry(Initialisation):
             )
         self.focal = float(0.5 * (K[0, 0] + K[1, 1]))
         self._Kn = np.diag([self.focal, self.focal, 1.0])  # PnP on normalised * focal
-        self._frames: list[_Frame] = []
-        self._keyframes: dict[int, _Keyframe] = {}
-        self._next_kf = 0
-        self._landmarks: dict[int, np.ndarray] = {}  # track id -> world point
+        # keyframes far behind the smoother's window keep only their pose
+        self.map = MapState(keep_observations=10 * (self.smoother_config.lag_keyframes + 2))
+        self._initializer = Initializer(
+            self.map,
+            self.config,
+            self.smoother_config,
+            self.focal,
+            pnp=self._pnp,
+            start_smoother=self._start_smoother,
+            relocalize=self._relocalize,
+            threshold_factor=lambda: self._k,
+        )
         self._state = "initializing"
         self._coasting = False  # the last frame's centre was extrapolated (fallback_velocity)
         self._scene_depth = np.inf  # median landmark depth at the last PnP pose
-        self._initialized = False
-        self._init_kf: int | None = None
-        self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames before init
-        self._init_last: tuple | None = None  # last two-view pose tried: ref, R, t, ids, xy
-        self._recent: list[tuple[int, np.ndarray, np.ndarray]] = []  # frames since keyframe
-        self._first_view: dict[int, tuple[int, np.ndarray]] = {}  # unmapped track -> frame, xy
+        self._recent: list[View] = []  # frames since the last keyframe
         self._noise_px = self.config.nominal_noise_px  # running estimate of the track noise
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_pose = np.eye(4)
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None  # last frame's inlier ids, xy
         self._smoother: WindowBundleAdjuster | KeyframeSmoother | None = None
-        self._scale_hint: float | None = None  # metres per second of the lost map
-        self._reinit_note = ""
+        self._last_pnp_median_px = np.nan  # median reprojection error (px) of the last PnP
 
     # ------------------------------------------------------------------ public API
     def update(
@@ -117,7 +130,7 @@ class Odometry(Initialisation):
         inliers = np.all(np.isfinite(nrm), axis=1)
         # epipolar outlier mask against the previous frame
         if self._prev is not None:
-            ia, ib = _match(self._prev[0], ids)
+            ia, ib = match_ids(self._prev[0], ids)
             tic = time.perf_counter()
             if len(ia) >= epipolar.MIN_ESSENTIAL_POINTS:
                 thr = self.config.ransac_threshold_px * self._k
@@ -127,16 +140,17 @@ class Odometry(Initialisation):
                     bad = ~(np.abs(err) * self.focal < self.config.epipolar_outlier_px * self._k)
                     inliers[ib[bad]] = False
             timings["essential"] = 1e3 * (time.perf_counter() - tic)
-        index, next_kf = len(self._frames), self._next_kf
+        index, next_key = len(self.map.frames), self.map.next_key
         try:
-            if not self._initialized:
-                result = self._initialize(index, timestamp, ids, nrm, inliers.copy(), timings)
+            if not self.map.initialized:
+                step = self._initializer.update(index, timestamp, ids, nrm, inliers.copy(), timings)
+                result = self._result(*step, timings)
             else:
                 result = self._track(index, timestamp, ids, nrm, inliers.copy(), timings)
         except (KeyError, IndexError) as exc:  # last line of defence: never crash on a frame
-            result = self._reset_after_error(index, next_kf, timestamp, ids, nrm, inliers, exc)
+            result = self._reset_after_error(index, next_key, timestamp, ids, nrm, inliers, exc)
         self._prev = (ids[result.inliers], nrm[result.inliers])
-        self._last_pose = result.pose
+        self.map.last_pose = result.pose
         timings["total"] = 1e3 * (time.perf_counter() - t0)
         result.timings_ms = timings
         return result
@@ -145,10 +159,11 @@ class Odometry(Initialisation):
         """Best (smoothed) ``world_T_camera`` of every frame so far."""
         from geometry.trajectory import Trajectory
 
-        poses = np.stack([self._frame_pose(f) for f in self._frames]) if self._frames else None
-        stamps = np.array([f.timestamp for f in self._frames], dtype=np.float64)
-        if poses is None:
-            poses = np.zeros((0, 4, 4))
+        frames = self.map.frames
+        poses = (
+            np.stack([self.map.frame_pose(f) for f in frames]) if frames else np.zeros((0, 4, 4))
+        )
+        stamps = np.array([f.timestamp for f in frames], dtype=np.float64)
         return Trajectory(stamps, poses)
 
     @property
@@ -187,68 +202,25 @@ class Odometry(Initialisation):
             raise ValueError("track_ids must be unique within a frame; pass one entry per track")
         return ids.astype(np.int64), px, nrm
 
-    # ------------------------------------------------------------------ poses
-    def _frame_pose(self, f: _Frame) -> np.ndarray:
-        if f.keyframe is not None and f.keyframe in self._keyframes:
-            return self._keyframes[f.keyframe].pose.copy()
-        if f.ref is not None and f.ref in self._keyframes and f.rel is not None:
-            return self._keyframes[f.ref].pose @ f.rel
-        return f.pose.copy()
-
-    def _add_frame(self, timestamp: float, pose: np.ndarray, ref: int | None) -> _Frame:
-        rel = None
-        if ref is not None:
-            rel = _inv(self._keyframes[ref].pose) @ pose
-        f = _Frame(timestamp, pose.copy(), None, ref, rel)
-        self._frames.append(f)
-        return f
-
-    def _new_keyframe(self, index: int, pose: np.ndarray, ids: np.ndarray, nrm: np.ndarray) -> int:
-        key = self._next_kf
-        self._next_kf += 1
-        self._keyframes[key] = _Keyframe(index, pose.copy(), ids.copy(), nrm.copy())
-        self._frames[index].keyframe = key
-        window = self.config.smoother.lag_keyframes + 2
-        for old in [k for k in self._keyframes if k < key - 10 * window]:
-            kf = self._keyframes[old]  # keep only the pose of old keyframes
-            kf.ids, kf.normalized = kf.ids[:0], kf.normalized[:0]
-        return key
-
-    def _last_keyframe(self) -> _Keyframe:
-        return self._keyframes[self._next_kf - 1]
-
     def _result(self, pose, inliers, is_kf, state, message, timings) -> OdometryResult:
         self._state = state
         self._coasting = False  # set again by a coasting fallback after this
-        lids = np.fromiter(self._landmarks.keys(), dtype=np.int64, count=len(self._landmarks))
-        pts = np.stack([self._landmarks[i] for i in lids]) if len(lids) else np.zeros((0, 3))
+        lids = np.fromiter(self.map.landmarks.keys(), dtype=np.int64, count=len(self.map.landmarks))
+        pts = np.stack([self.map.landmarks[i] for i in lids]) if len(lids) else np.zeros((0, 3))
         return OdometryResult(
             pose.copy(), inliers, is_kf, state, lids, pts, int(inliers.sum()), message, timings
         )
 
     # ------------------------------------------------------------------ tracking
-    def _reprojection_errors(self, world_T_camera, ids, nrm) -> tuple[np.ndarray, np.ndarray]:
-        """Which of the tracks ``ids`` have a landmark (mask), and those landmarks' distance
-        from ``nrm`` in the camera at ``world_T_camera`` (normalised units; inf behind it)."""
-        mapped = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
-        if not mapped.any():
-            return mapped, np.zeros(0)
-        X = np.stack([self._landmarks[int(i)] for i in ids[mapped]])
-        cTw = _inv(world_T_camera)
-        proj = X @ cTw[:3, :3].T + cTw[:3, 3]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - nrm[mapped], axis=1)
-        return mapped, np.where(proj[:, 2] > 0, err, np.inf)
-
     def _pnp(self, ids, nrm, guess) -> tuple[bool, np.ndarray, np.ndarray]:
         """PnP against the landmarks; returns (ok, world_T_camera, inlier mask over ids)."""
         cfg = self.config
-        has = np.array([int(i) in self._landmarks for i in ids], dtype=bool)
+        has = np.array([int(i) in self.map.landmarks for i in ids], dtype=bool)
         mask = np.zeros(len(ids), bool)
         if has.sum() < max(cfg.min_pnp_points, 6):
             return False, guess, mask
         idx = np.flatnonzero(has)
-        X = np.stack([self._landmarks[int(i)] for i in ids[idx]])
+        X = np.stack([self.map.landmarks[int(i)] for i in ids[idx]])
         x = nrm[idx] * self.focal
         try:
             ok, rvec, tvec, inl = cv2.solvePnPRansac(
@@ -279,16 +251,16 @@ class Odometry(Initialisation):
         self._last_pnp_median_px = float(np.median(err[good]))
         mask[idx[~good]] = False
         mask[idx[good]] = True
-        return True, _inv(cTw), mask
+        return True, se3_inverse(cTw), mask
 
     def _track(self, index, timestamp, ids, nrm, inliers, timings) -> OdometryResult:
         cfg = self.config
-        kf = self._last_keyframe()
+        kf = self.map.last_keyframe()
         tic = time.perf_counter()
-        mapped = sum(int(i) in self._landmarks for i in ids[inliers])
+        mapped = sum(int(i) in self.map.landmarks for i in ids[inliers])
         if mapped < cfg.refill_min_landmarks:
             self._refill_map()
-        ok, pose, pnp_in = self._pnp(ids[inliers], nrm[inliers], self._last_pose)
+        ok, pose, pnp_in = self._pnp(ids[inliers], nrm[inliers], self.map.last_pose)
         timings["pnp"] = 1e3 * (time.perf_counter() - tic)
         if ok:  # median of a 2-D Gaussian error norm is 1.177 sigma
             sigma = self._last_pnp_median_px / 1.177
@@ -296,10 +268,10 @@ class Odometry(Initialisation):
             depth = self._median_depth(pose, ids[inliers])
             self._scene_depth = depth if np.isfinite(depth) else self._scene_depth
         sel = np.flatnonzero(inliers)
-        has = np.array([int(i) in self._landmarks for i in ids[sel]], dtype=bool)
+        has = np.array([int(i) in self.map.landmarks for i in ids[sel]], dtype=bool)
         if ok:
             inliers[sel[has & ~pnp_in]] = False  # landmark reprojection outliers
-        ia, ib = _match(kf.ids, ids)
+        ia, ib = match_ids(kf.ids, ids)
         if ok:  # tracks without a landmark: epipolar check against their first view
             self._check_unmapped(pose, ids, nrm, inliers)
         ib_ok = inliers[ib]
@@ -312,19 +284,19 @@ class Odometry(Initialisation):
         rot = epipolar.fit_rotation(n1, n2) if len(ib) >= 3 else None
         rot_resid = float(np.median(rot.residual) * self.focal) if rot is not None else np.inf
         if len(ib) >= cfg.min_tracks and flow < cfg.stationary_flow_px:
-            self._add_frame(timestamp, kf.pose, self._next_kf - 1)
+            self.map.add_frame(timestamp, kf.pose, self.map.next_key - 1)
             msg = f"stationary: median flow {flow:.2f} px vs keyframe"
             return self._result(kf.pose, inliers, False, "stationary", msg, timings)
         if ok:  # turning in place: the PnP centre stays within a tiny fraction of the depth
-            rel_T = _inv(kf.pose) @ pose
-            rotating = _angle_deg(rel_T[:3, :3]) > cfg.rotation_min_deg and np.linalg.norm(
+            rel_T = se3_inverse(kf.pose) @ pose
+            rotating = rotation_angle_deg(rel_T[:3, :3]) > cfg.rotation_min_deg and np.linalg.norm(
                 rel_T[:3, 3]
             ) < cfg.rotation_max_baseline * self._median_depth(pose, ids[inliers])
         else:
             rotating = (
                 rot is not None
                 and rot_resid < cfg.rotation_parallax_px
-                and _angle_deg(rot.R) > cfg.rotation_min_deg
+                and rotation_angle_deg(rot.R) > cfg.rotation_min_deg
             )
         if not ok:
             fits = rot is not None and rot_resid < cfg.rotation_fallback_px
@@ -339,14 +311,14 @@ class Odometry(Initialisation):
                     msg = "rotation only: too few landmarks, rotation about the keyframe centre"
                 else:  # the refill can triangulate tracks seen from here on coasted poses
                     pose[:3, 3] = centre
-                    self._remember_first_views(ids, nrm, inliers)
+                    self.map.remember_first_views(ids, nrm, inliers)
                     msg = "too few landmarks: rotation fitted, centre at the last velocity"
                 msg += f" (rotation fit {rot_resid:.2f} px)"
-                self._add_frame(timestamp, pose, self._next_kf - 1)
+                self.map.add_frame(timestamp, pose, self.map.next_key - 1)
                 is_kf = len(ib) < cfg.keyframe_track_ratio * len(kf.ids)
                 if is_kf:
-                    key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-                    self._keyframes[key].moving = centre is not None
+                    key = self.map.new_keyframe(index, pose, ids[inliers], nrm[inliers])
+                    self.map.keyframes[key].moving = centre is not None
                     msg += "; keyframe"
                 result = self._result(pose, inliers, is_kf, "rotation", msg, timings)
                 self._coasting = centre is not None
@@ -355,7 +327,7 @@ class Odometry(Initialisation):
             what = f"{int(has.sum())} of {len(ib)} tracks shared with the keyframe have a landmark"
             return self._lost(index, timestamp, ids, nrm, inliers, timings, what)
         state = "rotation" if rotating else "tracking"
-        self._add_frame(timestamp, pose, self._next_kf - 1)
+        self.map.add_frame(timestamp, pose, self.map.next_key - 1)
         self._recent.append((index, ids[inliers].copy(), nrm[inliers].copy()))
         # keyframe decision
         R_rel = pose[:3, :3].T @ kf.pose[:3, :3]  # camera_R_keyframe
@@ -364,7 +336,7 @@ class Odometry(Initialisation):
             if len(ib)
             else 0.0
         )
-        kf_lms = np.array([int(i) in self._landmarks for i in kf.ids], dtype=bool)
+        kf_lms = np.array([int(i) in self.map.landmarks for i in kf.ids], dtype=bool)
         still = np.isin(kf.ids[kf_lms], ids[inliers]).mean() if kf_lms.any() else 0.0
         gap = index - kf.frame
         # while rotating only track loss makes a keyframe (its new tracks get no depth yet)
@@ -374,92 +346,50 @@ class Odometry(Initialisation):
         msg = f"{state}: {int(pnp_in.sum())} PnP inliers, parallax {parallax:.2f} deg"
         if not make_kf:
             return self._result(pose, inliers, False, state, msg, timings)
-        key = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
-        self._keyframes[key].moving = not rotating
+        key = self.map.new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        self.map.keyframes[key].moving = not rotating
         tic = time.perf_counter()
         new = self._triangulate_new(key)
         timings["triangulation"] = 1e3 * (time.perf_counter() - tic)
         tic = time.perf_counter()
         smsg = self._smooth(key, new)
         if self.config.relocalize_after_smoothing:
-            self._relocalize_recent(index)
+            self._relocalize(self._recent, index)
         self._recent = []
         timings["smoother"] = 1e3 * (time.perf_counter() - tic)
         live = set(ids[inliers].tolist())
-        dead = [t for t in self._landmarks if t not in live]  # their tracks ended
+        dead = [t for t in self.map.landmarks if t not in live]  # their tracks ended
         for t in dead:
-            del self._landmarks[t]
-        self._first_view = {t: v for t, v in self._first_view.items() if t in live}
+            del self.map.landmarks[t]
+        self.map.first_view = {t: v for t, v in self.map.first_view.items() if t in live}
         if self._smoother is not None:
             self._smoother.forget(dead)
-        pose = self._keyframes[key].pose
-        self._frames[index].pose = pose.copy()
+        pose = self.map.keyframes[key].pose
+        self.map.frames[index].pose = pose.copy()
         msg += f"; keyframe {key}, {len(new)} new landmarks{smsg}"
         return self._result(pose, inliers, True, state, msg, timings)
-
-    def check_tracks(self, track_ids: np.ndarray, normalized: np.ndarray) -> np.ndarray:
-        """Whether each track's position (undistorted normalised xy) in the last frame agrees
-        with that frame's pose, by the tests ``update`` applies: landmark reprojection, or for
-        a track without a landmark the epipolar line of its first view. False where neither
-        can be tested, and for every track while there is no map.
-
-        The front-end uses it to keep a track the odometry rejected when another tracker's
-        position for it passes (``FrontendConfig.outlier_rescue``)."""
-        ids = np.asarray(track_ids, np.int64).reshape(-1)
-        nrm = np.asarray(normalized, np.float64)
-        if nrm.shape != (len(ids), 2):
-            raise ValueError(f"normalized must have shape ({len(ids)}, 2), got {nrm.shape}")
-        ok = np.zeros(len(ids), bool)
-        if not self._initialized or self._state == "lost" or not len(ids):
-            return ok
-        mapped, err = self._reprojection_errors(self._last_pose, ids, nrm)
-        limit = self.config.outlier_threshold_px * self._k / self.focal
-        ok[mapped] = err < limit
-        for js, err in self._first_view_errors(self._last_pose, ids, nrm, ~mapped):
-            ok[js] = err <= self._first_view_limit_px
-        return ok
-
-    @property
-    def _first_view_limit_px(self) -> float:
-        """Sampson distance to the epipolar line of its first view that flags a track."""
-        return 1.5 * self.config.epipolar_outlier_px * self._k
-
-    def _first_view_errors(self, pose, ids, nrm, candidates):
-        """(rows, Sampson distance in px) per first-view frame, for the ``candidates`` rows
-        that are tracks without a landmark with a first view, against the camera ``pose``."""
-        first = self._first_view
-        groups: dict[int, list[int]] = {}
-        for j in np.flatnonzero(candidates):
-            tid = int(ids[j])
-            if tid not in self._landmarks and tid in first:
-                groups.setdefault(first[tid][0], []).append(j)
-        for frame, js in groups.items():
-            rel = _inv(pose) @ self._frames[frame].pose  # camera_T_first
-            js = np.asarray(js)
-            if np.linalg.norm(rel[:3, 3]) == 0:  # no baseline (first seen here): no evidence
-                yield js, np.zeros(len(js))
-                continue
-            E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
-            n1 = np.stack([first[int(ids[j])][1] for j in js])
-            yield js, np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
 
     def _check_unmapped(self, pose, ids, nrm, inliers) -> None:
         """Flag tracks without a landmark whose point left the epipolar line of its first view
         (the baseline since the track began, wider than frame to frame); remember first views
         of new tracks."""
-        checks = list(self._first_view_errors(pose, ids, nrm, inliers))
-        self._remember_first_views(ids, nrm, inliers)
-        for js, err in checks:
-            inliers[js[err > self._first_view_limit_px]] = False
-
-    def _remember_first_views(self, ids, nrm, inliers, frame: int | None = None) -> None:
-        """Frame ``frame`` (default: the one about to be added) is the first view of the
-        unmapped tracks without one."""
-        frame = len(self._frames) if frame is None else frame
+        first = self.map.first_view
+        groups: dict[int, list[int]] = {}  # first-view frame -> rows
         for j in np.flatnonzero(inliers):
             tid = int(ids[j])
-            if tid not in self._landmarks and tid not in self._first_view:
-                self._first_view[tid] = (frame, nrm[j].copy())
+            if tid not in self.map.landmarks and tid in first:
+                groups.setdefault(first[tid][0], []).append(j)
+        self.map.remember_first_views(ids, nrm, inliers)
+        limit = 1.5 * self.config.epipolar_outlier_px * self._k  # wider baseline, wider limit
+        for frame, js in groups.items():
+            rel = se3_inverse(pose) @ self.map.frames[frame].pose  # camera_T_first
+            if np.linalg.norm(rel[:3, 3]) == 0:  # no baseline (first seen here): no evidence
+                continue
+            js = np.asarray(js)
+            E = epipolar.essential_from_pose(rel[:3, :3], rel[:3, 3])
+            n1 = np.stack([first[int(ids[j])][1] for j in js])
+            err = np.abs(epipolar.sampson_error(E, n1, nrm[js])) * self.focal
+            inliers[js[err > limit]] = False
 
     def _refill_map(self) -> int:
         """Landmarks for the previous frame's tracks without one, triangulated between their
@@ -468,22 +398,22 @@ class Odometry(Initialisation):
         In a fast pan the tracks can die before two keyframes see them, so keyframe
         triangulation alone leaves PnP without a map; these landmarks keep its scale.
         """
-        if self._prev is None or not self._frames:
+        if self._prev is None or not self.map.frames:
             return 0
         cfg = self.config
         ids_p, nrm_p = self._prev
-        last = len(self._frames) - 1
+        last = len(self.map.frames) - 1
         groups: dict[int, list[int]] = {}
         for j, tid in enumerate(ids_p.tolist()):
-            view = self._first_view.get(tid)
-            if tid not in self._landmarks and view is not None and view[0] < last:
+            view = self.map.first_view.get(tid)
+            if tid not in self.map.landmarks and view is not None and view[0] < last:
                 groups.setdefault(view[0], []).append(j)
-        T_last = self._frame_pose(self._frames[last])
+        T_last = self.map.frame_pose(self.map.frames[last])
         made = 0
         for frame, js in groups.items():
             js = np.asarray(js)
-            first = np.stack([self._first_view[int(ids_p[j])][1] for j in js])
-            T_first = self._frame_pose(self._frames[frame])
+            first = np.stack([self.map.first_view[int(ids_p[j])][1] for j in js])
+            T_first = self.map.frame_pose(self.map.frames[frame])
             # a ray angle below the keyframe one only where the camera moved enough for it
             # at the scene's depth: turning in place, such angles are track noise
             baseline = float(np.linalg.norm(T_last[:3, 3] - T_first[:3, 3]))
@@ -491,60 +421,63 @@ class Odometry(Initialisation):
             if baseline < np.tan(np.deg2rad(angle)) * self._scene_depth:
                 angle = cfg.triangulation_parallax_deg
             tri = epipolar.triangulate(
-                _inv(T_first)[:3],
-                _inv(T_last)[:3],
+                se3_inverse(T_first)[:3],
+                se3_inverse(T_last)[:3],
                 first,
                 nrm_p[js],
                 cfg.triangulation_max_error_px * self._k / self.focal,
                 angle,
             )
             for k in np.flatnonzero(tri.valid):
-                self._landmarks[int(ids_p[js[k]])] = tri.points[k]
+                self.map.landmarks[int(ids_p[js[k]])] = tri.points[k]
             made += int(tri.valid.sum())
         return made
 
     def _median_depth(self, pose: np.ndarray, ids: np.ndarray) -> float:
         """Median depth of this frame's landmarks in the camera ``pose`` (inf when none)."""
-        pts = [self._landmarks[int(i)] for i in ids if int(i) in self._landmarks]
+        pts = [self.map.landmarks[int(i)] for i in ids if int(i) in self.map.landmarks]
         if not pts:
             return np.inf
-        cTw = _inv(pose)
+        cTw = se3_inverse(pose)
         z = np.asarray(pts) @ cTw[2, :3] + cTw[2, 3]
         z = z[z > 0]
         return float(np.median(z)) if len(z) else np.inf
 
-    def _relocalize_recent(self, index: int) -> None:
-        """PnP the frames since the previous keyframe against the smoothed landmarks, so they
-        agree with both smoothed keyframes around them (no jump at the new keyframe)."""
-        for j, ids, nrm in self._recent:
+    def _relocalize(self, views: list[View], index: int) -> None:
+        """PnP the frames ``views`` (those since the previous keyframe; frame ``index``
+        excepted) against the smoothed landmarks, so they agree with both smoothed keyframes
+        around them (no jump at the new keyframe)."""
+        for j, ids, nrm in views:
             if j == index:
                 continue
-            f = self._frames[j]
+            f = self.map.frames[j]
             ok, pose, _ = self._pnp(ids, nrm, f.pose)
-            if ok and f.ref is not None and f.ref in self._keyframes:
+            if ok and f.ref is not None and f.ref in self.map.keyframes:
                 f.pose = pose
-                f.rel = _inv(self._keyframes[f.ref].pose) @ pose
+                f.rel = se3_inverse(self.map.keyframes[f.ref].pose) @ pose
 
     def _triangulate_new(self, key: int) -> list[int]:
         """Triangulate tracks of keyframe ``key`` without a landmark from their oldest view."""
         cfg = self.config
-        kf = self._keyframes[key]
-        todo = np.array([int(i) not in self._landmarks for i in kf.ids], dtype=bool)
+        kf = self.map.keyframes[key]
+        todo = np.array([int(i) not in self.map.landmarks for i in kf.ids], dtype=bool)
         new: list[int] = []
-        window = [k for k in sorted(self._keyframes) if k < key and len(self._keyframes[k].ids)]
-        window = window[-cfg.smoother.lag_keyframes :]
-        P2 = _inv(kf.pose)[:3]
+        window = [
+            k for k in sorted(self.map.keyframes) if k < key and len(self.map.keyframes[k].ids)
+        ]
+        window = window[-self.smoother_config.lag_keyframes :]
+        P2 = se3_inverse(kf.pose)[:3]
         for k in window:
             if not todo.any():
                 break
-            old = self._keyframes[k]
-            ia, ib = _match(old.ids, kf.ids)
+            old = self.map.keyframes[k]
+            ia, ib = match_ids(old.ids, kf.ids)
             keep = todo[ib]
             ia, ib = ia[keep], ib[keep]
             if len(ib) == 0:
                 continue
             tri = epipolar.triangulate(
-                _inv(old.pose)[:3],
+                se3_inverse(old.pose)[:3],
                 P2,
                 old.normalized[ia],
                 kf.normalized[ib],
@@ -553,7 +486,7 @@ class Odometry(Initialisation):
             )
             for j in np.flatnonzero(tri.valid):
                 tid = int(kf.ids[ib[j]])
-                self._landmarks[tid] = tri.points[j]
+                self.map.landmarks[tid] = tri.points[j]
                 new.append(tid)
                 todo[ib[j]] = False
         return new
@@ -563,12 +496,9 @@ class Odometry(Initialisation):
         """New smoother over keyframes ``keys`` (in time order): a prior on the first, the
         distance first-last fixed (scale), weak odometry between neighbours, and every landmark
         seen by two of them."""
-        if not self.config.use_smoother:
-            self._smoother = None
-            return ""
-        sm = self._smoother = make_smoother(self.focal, self.config.smoother)
+        sm = self._smoother = make_smoother(self.focal, self.smoother_config)
         for n, k in enumerate(keys):
-            pose = self._keyframes[k].pose
+            pose = self.map.keyframes[k].pose
             if n == 0:
                 sm.add_keyframe(k, pose, prior=True)
             elif n == len(keys) - 1:
@@ -577,39 +507,39 @@ class Odometry(Initialisation):
                 sm.add_keyframe(k, pose, odometry_from=keys[n - 1])
         obs: dict[int, list] = {}
         for k in keys:
-            kf = self._keyframes[k]
+            kf = self.map.keyframes[k]
             for tid, uv in zip(kf.ids, kf.normalized, strict=True):
-                if int(tid) in self._landmarks:
+                if int(tid) in self.map.landmarks:
                     obs.setdefault(int(tid), []).append((k, uv))
         for tid, o in obs.items():
-            sm.add_landmark(tid, self._landmarks[tid], o)
+            sm.add_landmark(tid, self.map.landmarks[tid], o)
         return self._run_smoother()
 
     def _smooth(self, key: int, new: list[int]) -> str:
         sm = self._smoother
         if sm is None:
-            if not self.config.use_smoother or key - 1 not in self._keyframes:
+            if key - 1 not in self.map.keyframes:
                 return ""
             # (re)start anchored on the previous keyframe after a failed update
             msg = self._start_smoother([key - 1, key])
             return msg or "; smoother restarted from the last two keyframes"
-        kf = self._keyframes[key]
+        kf = self.map.keyframes[key]
         prev = key - 1
         sm.add_keyframe(key, kf.pose, odometry_from=prev if sm.has_keyframe(prev) else None)
-        window = [k for k in sorted(self._keyframes) if k < key and sm.has_keyframe(k)]
+        window = [k for k in sorted(self.map.keyframes) if k < key and sm.has_keyframe(k)]
         for tid, uv in zip(kf.ids, kf.normalized, strict=True):
             tid = int(tid)
             if sm.has_landmark(tid):
                 sm.add_observation(key, tid, uv)
-            elif tid in self._landmarks:  # new, or its last incarnation was marginalised
+            elif tid in self.map.landmarks:  # new, or its last incarnation was marginalised
                 obs = []
                 for k in window:
-                    old = self._keyframes[k]
+                    old = self.map.keyframes[k]
                     hit = np.flatnonzero(old.ids == tid)
                     if len(hit):
                         obs.append((k, old.normalized[hit[0]]))
                 obs.append((key, uv))
-                sm.add_landmark(tid, self._landmarks[tid], obs)
+                sm.add_landmark(tid, self.map.landmarks[tid], obs)
         return self._run_smoother()
 
     def _run_smoother(self) -> str:
@@ -623,47 +553,43 @@ class Odometry(Initialisation):
             )
             return f"; smoother failed ({first[:80]}); restarting it at the next keyframe"
         for k, pose in sm.keyframe_poses().items():
-            if k in self._keyframes:
-                self._keyframes[k].pose = pose
+            if k in self.map.keyframes:
+                self.map.keyframes[k].pose = pose
         for tid, X in sm.landmarks().items():
-            if tid in self._landmarks:
-                self._landmarks[tid] = X
+            if tid in self.map.landmarks:
+                self.map.landmarks[tid] = X
         return ""
 
     # ------------------------------------------------------------------ lost
     def _lost(self, index, timestamp, ids, nrm, inliers, timings, what: str) -> OdometryResult:
-        pose = self._last_pose.copy()
-        self._scale_hint = self._speed()
-        self._landmarks = {}
+        pose = self.map.last_pose.copy()
+        self.map.scale_hint = self._speed()
+        self.map.forget_map()
         self._smoother = None
-        self._initialized = False
-        self._init_kf = None
-        self._pending = []
         self._recent = []
-        self._first_view = {}
-        self._add_frame(timestamp, pose, None)
-        self._reinit_note = "reinitialising after tracking loss"
+        self.map.add_frame(timestamp, pose, None)
+        self.map.reinit_note = "reinitialising after tracking loss"
         if inliers.sum() < self.config.min_tracks:  # blind: the first keyframe waits for tracks
             msg = f"tracking lost: {what}; reinitialising when tracks come back"
             return self._result(pose, inliers, False, "lost", msg, timings)
-        self._init_kf = self._new_keyframe(index, pose, ids[inliers], nrm[inliers])
+        self.map.init_key = self.map.new_keyframe(index, pose, ids[inliers], nrm[inliers])
         msg = f"tracking lost: {what}; reinitialising from this frame"
         return self._result(pose, inliers, True, "lost", msg, timings)
 
     def _reset_after_error(
-        self, index, next_kf, timestamp, ids, nrm, inliers, exc: Exception
+        self, index, next_key, timestamp, ids, nrm, inliers, exc: Exception
     ) -> OdometryResult:
         """An internal inconsistency (a bug) hit frame ``index``: undo the frames and keyframes
-        (keys from ``next_kf`` on) it added, drop the map and reinitialise from the last pose,
+        (keys from ``next_key`` on) it added, drop the map and reinitialise from the last pose,
         as after a tracking loss."""
-        del self._frames[index:]
-        for key in [k for k in self._keyframes if k >= next_kf]:
-            del self._keyframes[key]
-        self._next_kf = next_kf
-        for f in self._frames:  # no frame may refer to a dropped keyframe
-            if f.keyframe is not None and f.keyframe not in self._keyframes:
+        del self.map.frames[index:]
+        for key in [k for k in self.map.keyframes if k >= next_key]:
+            del self.map.keyframes[key]
+        self.map.next_key = next_key
+        for f in self.map.frames:  # no frame may refer to a dropped keyframe
+            if f.keyframe is not None and f.keyframe not in self.map.keyframes:
                 f.keyframe = None
-            if f.ref is not None and f.ref not in self._keyframes:
+            if f.ref is not None and f.ref not in self.map.keyframes:
                 f.ref, f.rel = None, None
         what = f"{int(inliers.sum())} usable tracks"
         result = self._lost(index, timestamp, ids, nrm, inliers, {}, what)
@@ -677,11 +603,11 @@ class Odometry(Initialisation):
         ``frames`` steps, if that velocity is steady: within half its size of the mean over
         the ``frames`` steps before (a camera that stopped gives PnP noise, not a velocity).
         None otherwise, or with too few frames."""
-        if len(self._frames) < 2 * frames + 1:
+        if len(self.map.frames) < 2 * frames + 1:
             return None
-        picked = [self._frames[-1 - k * frames] for k in (2, 1, 0)]
+        picked = [self.map.frames[-1 - k * frames] for k in (2, 1, 0)]
         t = [f.timestamp for f in picked]
-        c = [self._frame_pose(f)[:3, 3] for f in picked]
+        c = [self.map.frame_pose(f)[:3, 3] for f in picked]
         if not (t[0] < t[1] < t[2]):
             return None
         v_before = (c[1] - c[0]) / (t[1] - t[0])
@@ -692,11 +618,11 @@ class Odometry(Initialisation):
 
     def _speed(self) -> float | None:
         """Median map units per second of the last keyframe steps made while translating."""
-        keys = sorted(self._keyframes)[-12:]
+        keys = sorted(self.map.keyframes)[-12:]
         speeds = []
         for k1, k2 in zip(keys[:-1], keys[1:], strict=True):
-            a, b = self._keyframes[k1], self._keyframes[k2]
-            dt = self._frames[b.frame].timestamp - self._frames[a.frame].timestamp
+            a, b = self.map.keyframes[k1], self.map.keyframes[k2]
+            dt = self.map.frames[b.frame].timestamp - self.map.frames[a.frame].timestamp
             if a.moving and b.moving and dt > 0:
                 speeds.append(float(np.linalg.norm(b.pose[:3, 3] - a.pose[:3, 3])) / dt)
         speeds = speeds[-6:]
