@@ -67,7 +67,6 @@ def test_truth_tracker_run_reports_the_odometry_alone(tmp_path, capsys):
     assert "noise_px must be >= 0" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(raises=TypeError, reason="tracker.truth.CorrectedTracker.track lacks guesses=")
 def test_corrected_tracker_run_keeps_the_tracks_with_true_positions(tmp_path, capsys):
     from synthetic import SyntheticConfig, render_sequence
 

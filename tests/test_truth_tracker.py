@@ -89,7 +89,7 @@ def test_corrected_tracker_replaces_the_positions_it_is_told_to(rendered, correc
     klt = create_tracker("klt")
     plant = klt.track
 
-    def off_by_5px_on_every_other(prev, points, cur, predicted=None):
+    def off_by_5px_on_every_other(prev, points, cur, predicted=None, guesses=None):
         out = plant(prev, points, cur, predicted=predicted)
         moved = out.points.copy()
         moved[::2, 0] += 5.0

@@ -70,7 +70,7 @@ class TruthTracker(KLTTracker):
         self._next += 1
         return TruthFeatures(base.image, base.shape, self._next - 1)
 
-    def track(self, prev, points, cur, predicted=None) -> TrackOutput:
+    def track(self, prev, points, cur, predicted=None, guesses=None) -> TrackOutput:
         pts = check_points(points)
         n = len(pts)
         if n == 0:
@@ -109,6 +109,8 @@ class CorrectedTracker:
     are the tracker's own. Frames must reach ``prepare`` in sequence order from frame 0.
     """
 
+    border_fallback = False  # the corrections stand in for any help at the edge
+
     def __init__(self, tracker, sequence: str | Path, correct: str = "all", wrong_px=2.0):
         if correct not in CORRECTIONS:
             raise ValueError(f"correct must be one of {CORRECTIONS}, got {correct!r}")
@@ -137,8 +139,8 @@ class CorrectedTracker:
     def detect(self, features, max_points, mask=None, min_distance=8.0):
         return self.tracker.detect(features, max_points, mask, min_distance)
 
-    def track(self, prev, points, cur, predicted=None) -> TrackOutput:
-        out = self.tracker.track(prev, points, cur, predicted=predicted)
+    def track(self, prev, points, cur, predicted=None, guesses=None) -> TrackOutput:
+        out = self.tracker.track(prev, points, cur, predicted=predicted, guesses=guesses)
         if not len(out):
             return out
         start = check_points(points).astype(np.float64)
