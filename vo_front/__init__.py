@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"  # the one place of the version (pyproject.toml reads it)
 
 _EXPORTS = {
     "open_sequence": "vo_front.sequences",
