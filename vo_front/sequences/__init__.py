@@ -1,7 +1,8 @@
 """Monocular sequence readers: ``open_sequence(path)`` detects the layout.
 
 Layouts (docs/data_formats.md): plain image folder + camera.yaml, TUM RGB-D,
-KITTI odometry, EuRoC MAV, and a video file with its camera yaml.
+KITTI odometry, EuRoC MAV, and a video file with its camera yaml. Live input (a camera,
+a stream, a file read as one) is `LiveSource` / `open_camera` (`vo_front.sequences.live`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from vo_front.sequences.common import GT_MODES, IMAGE_SUFFIXES, VIDEO_SUFFIXES, 
 from vo_front.sequences.euroc import open_euroc
 from vo_front.sequences.folder import open_folder
 from vo_front.sequences.kitti import open_kitti
+from vo_front.sequences.live import LiveFrameError, LiveSource, PacedCapture, open_camera
 from vo_front.sequences.tum import open_tum
 from vo_front.sequences.video import VideoSequence, open_video
 
@@ -28,11 +30,15 @@ __all__ = [
     "TUM_CAMERAS",
     "Frame",
     "ImageSequence",
+    "LiveFrameError",
+    "LiveSource",
+    "PacedCapture",
     "Sequence",
     "VideoSequence",
     "decode_image",
     "detect_layout",
     "load_camera_yaml",
+    "open_camera",
     "open_euroc",
     "open_folder",
     "open_kitti",
