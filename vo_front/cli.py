@@ -2,10 +2,17 @@
 
     vo-front [SEQ] [--tracker transformer|klt] [--config FILE] [--set KEY=VALUE ...]
              [--max-frames N] [--gt-mode require|trim|ignore]
+             [--camera INDEX|URL|FILE --calib camera.yaml [--realtime | --no-realtime]]
              [--out DIR] [--overwrite] [--no-rerun] [--no-plots] [--quiet]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
 synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
+``--camera`` reads live input instead (`vo_front.sequences.live`): a device index, a
+stream URL or a video file, calibrated by ``--calib``. In real time (the default for a
+device or stream) frames that arrive while one is processed are dropped and counted
+(``dropped_frames`` in ``metrics.json``); offline (the default for a file) every frame
+is processed. The run ends with the stream, or with Ctrl-C / SIGTERM, which for live
+input is the normal end: every output is written, as at the end of a file.
 Settings come from `vo_front.config.VOConfig`: its defaults, then ``--config`` (YAML),
 then ``--tracker``, then each ``--set section.key=value``.
 Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM),
@@ -90,6 +97,28 @@ def build_parser() -> argparse.ArgumentParser:
         "omit to render and run the built-in synthetic sequence",
     )
     src = p.add_argument_group("input")
+    src.add_argument(
+        "--camera",
+        default=None,
+        metavar="INDEX|URL|FILE",
+        help="read live from what OpenCV's VideoCapture opens: a device index (0), a stream "
+        "URL or a video file, instead of SEQ; needs --calib; Ctrl-C ends the run",
+    )
+    src.add_argument(
+        "--calib",
+        type=Path,
+        default=None,
+        metavar="camera.yaml",
+        help="calibration of --camera (the camera.yaml of a sequence folder, docs/data_formats.md)",
+    )
+    src.add_argument(
+        "--realtime",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="--camera in real time: frames that arrive while one is processed are dropped "
+        "(dropped_frames in metrics.json; a file plays at its frame rate); the default for a "
+        "device or stream. --no-realtime processes every frame; the default for a file",
+    )
     src.add_argument(
         "--max-frames", type=int, default=None, metavar="N", help="stop after N frames"
     )
@@ -220,8 +249,12 @@ def _progress(total: int, quiet: bool):
     )
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Run one sequence with parsed ``args``; returns the final metrics dict."""
+def run(args: argparse.Namespace, *, capture=None) -> dict:
+    """Run one sequence with parsed ``args``; returns the final metrics dict.
+
+    ``capture``: an open capture object (``read()``, ``isOpened()``, ``release()``, like
+    ``cv2.VideoCapture``) that ``--camera`` reads instead of opening its argument.
+    """
     from vo_front.frontend import Frontend
     from vo_front.outputs import MetricsWriter, TracksWriter, TrajectoryWriter
     from vo_front.sequences import open_sequence
@@ -230,8 +263,14 @@ def run(args: argparse.Namespace) -> dict:
         raise VoFrontError(f"--max-frames {args.max_frames}: must be a positive frame count")
     if args.synthetic_frames < 2:
         raise VoFrontError(f"--synthetic-frames {args.synthetic_frames}: use at least 2")
+    _check_live_args(args)
     config = resolve_config(args)  # fail on a bad setting before rendering or touching --out
-    if args.sequence is None:
+    live = args.camera is not None
+    if live:
+        seq = _open_live(args, capture)  # fail before touching --out
+        out = args.out or Path("out") / seq.name
+        _check_out(out, args.overwrite)
+    elif args.sequence is None:
         out = args.out or Path("out") / "synthetic"
         _check_out(out, args.overwrite)
         seq_path = _render_builtin(out, args.synthetic_frames, args.synthetic_profile, args.quiet)
@@ -246,17 +285,27 @@ def run(args: argparse.Namespace) -> dict:
         seq_path = args.sequence
         seq = open_sequence(seq_path, gt_mode=args.gt_mode)  # fail before touching --out
         _check_out(out, args.overwrite)
-    n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+    if live:
+        n, total = args.max_frames, seq.frame_count
+        source = str(Path(args.camera).resolve()) if seq.frame_count else args.camera
+        # a bar with an end only where the frames to come are known (a file read offline)
+        expected = n if n is not None or seq.realtime else total
+    else:
+        n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+        source, total = str(Path(seq_path).resolve()), len(seq)
+        expected = n
     frontend = Frontend(seq.camera, config)
 
-    name = Path(seq_path).resolve().name
+    name = seq.name if live else Path(source).name
     _call(_ConfigFile(out / "config.yaml"), "write", config)
     metrics = MetricsWriter(
         out / "metrics.json",
         extra={
-            "sequence": str(Path(seq_path).resolve()),
+            "sequence": source,
             "tracker": config.tracker.name,
-            "sequence_frames": len(seq),
+            "sequence_frames": total,
+            "realtime": live and seq.realtime,
+            "dropped_frames": 0,
             "config": config.to_dict(),
         },
     )
@@ -272,22 +321,21 @@ def run(args: argparse.Namespace) -> dict:
         observers.append(plots := PlotWriter(out))
     observers.append(metrics)
 
-    bar = _progress(n, args.quiet)
+    bar = _progress(expected, args.quiet)
     done = 0
     metrics.start()
     t0 = time.perf_counter()
     completed = False
     try:
-        for i in range(n):
-            _STOP.check()  # a Ctrl-C / SIGTERM since the last frame: stop here
-            try:
-                frame = seq[i]
-            except VoFrontError as exc:  # unreadable / missing frame: note it, go on
-                result = frontend.skip(_guess_timestamp(seq, i), f"frame {i}: {exc}; skipped")
+        for i, timestamp, frame in _live_frames(seq, n) if live else _sequence_frames(seq, n):
+            if isinstance(frame, VoFrontError):  # unreadable / missing frame: note it, go on
+                result = frontend.skip(timestamp, f"frame {i}: {frame}; skipped")
                 gt = None
             else:
                 result = frontend.process(frame.image, frame.timestamp)
                 gt = frame.gt_pose
+            if live:
+                metrics.extra["dropped_frames"] = seq.dropped
             for obs in observers:
                 _call(obs, "on_frame", result, gt)
             if result.skipped:
@@ -299,7 +347,11 @@ def run(args: argparse.Namespace) -> dict:
                     fps=f"{done / (time.perf_counter() - t0):.1f}",
                     tracks=len(result.tracks),
                     state=result.state,
+                    **({"dropped": seq.dropped} if live and seq.realtime else {}),
                 )
+        if live:
+            metrics.extra["dropped_frames"] = seq.dropped
+            _live_end_note(bar, seq, done, n)
         trajectory = frontend.trajectory()  # smoothed poses of every processed frame
         for obs in observers:
             if hasattr(obs, "finalize"):
@@ -348,6 +400,72 @@ def _guess_timestamp(seq, i: int) -> float:
     return float(i)
 
 
+def _check_live_args(args: argparse.Namespace) -> None:
+    if args.camera is None:
+        if args.calib is not None:
+            raise VoFrontError(
+                "--calib is the calibration of --camera; a sequence reads the camera.yaml "
+                "in its folder"
+            )
+        if args.realtime is not None:
+            raise VoFrontError("--realtime / --no-realtime apply to --camera only")
+        return
+    if args.sequence is not None:
+        raise VoFrontError(
+            f"--camera {args.camera} and the sequence {args.sequence} are both given; "
+            "pass one of them"
+        )
+    if args.calib is None:
+        raise VoFrontError(
+            f"--camera {args.camera} needs --calib camera.yaml, the camera's calibration "
+            "(the format of a sequence folder's camera.yaml, docs/data_formats.md)"
+        )
+
+
+def _open_live(args: argparse.Namespace, capture=None):
+    from vo_front.sequences import load_camera_yaml, open_camera
+
+    camera = load_camera_yaml(args.calib)
+    return open_camera(args.camera, camera, realtime=args.realtime, capture=capture)
+
+
+def _sequence_frames(seq, n: int):
+    """(index, timestamp, frame) for frames 0..n-1; a frame that cannot be read is its error."""
+    for i in range(n):
+        _STOP.check()  # a Ctrl-C / SIGTERM since the last frame: stop here
+        try:
+            frame = seq[i]
+        except VoFrontError as exc:
+            yield i, _guess_timestamp(seq, i), exc
+        else:
+            yield i, frame.timestamp, frame
+
+
+def _live_frames(live, n: int | None):
+    """(index, timestamp, frame) of a live source until its stream ends, ``n`` frames are
+    done, or Ctrl-C / SIGTERM, which ends a live run as the end of its stream would."""
+    done = 0
+    while n is None or done < n:
+        frame = live.next(stop=lambda: _STOP.requested)
+        if frame is None or _STOP.requested:
+            return
+        yield frame.index, frame.timestamp, frame
+        done += 1
+
+
+def _live_end_note(bar, live, done: int, n: int | None) -> None:
+    dropped = f", {live.dropped} dropped" if live.realtime else ""
+    if _STOP.requested:
+        why = "stopped by Ctrl-C / SIGTERM"
+    elif live.error is not None:
+        why = f"the capture failed ({live.error})"
+    elif n is not None and done >= n:
+        return
+    else:
+        why = "the stream ended"
+    _warn(bar, f"vo-front: note: {live.name}: {why} after {done} frames{dropped}")
+
+
 def _print_summary(m: dict) -> None:
     parts = [
         f"{m['frames']} frames",
@@ -356,6 +474,8 @@ def _print_summary(m: dict) -> None:
         f"{m['mean_tracks']:.0f} tracks/frame",
         f"mean track length {m['mean_track_length']:.1f}",
     ]
+    if m.get("realtime"):
+        parts.insert(1, f"{m['dropped_frames']} dropped")
     if m.get("ate_rmse") is not None:
         parts.append(f"ATE {m['ate_rmse']:.4f} (path {m['path_length']:.2f})")
         parts.append(f"RPE {m['rpe_trans']:.4f} / {m['rpe_rot_deg']:.3f} deg")
