@@ -52,7 +52,7 @@ class FakeCapture:
         self.on_read, self.fail_at = on_read, fail_at
         self.reads = 0
         self.released = False
-        self._t0 = None
+        self._last = None
 
     def isOpened(self):  # noqa: N802
         return not self.released
@@ -62,10 +62,9 @@ class FakeCapture:
             return False, None
         if self.fail_at is not None and self.reads >= self.fail_at:
             raise cv2.error("the device went away")
-        if self._t0 is None:
-            self._t0 = time.monotonic()
-        due = self._t0 + self.reads / self.fps
-        time.sleep(max(0.0, due - time.monotonic()))
+        if self._last is not None:
+            time.sleep(max(0.0, self._last + 1.0 / self.fps - time.monotonic()))
+        self._last = time.monotonic()
         frame = self.frames[self.reads % len(self.frames)]
         self.reads += 1
         if self.on_read is not None:
@@ -275,4 +274,6 @@ def test_paced_capture_holds_a_file_to_its_frame_rate(rendered):
     )
     for _ in range(3):
         assert paced.read()[0]
-    assert slept == [0.1, 0.1] and not paced.read()[0]
+    assert slept == [0.1, 0.1]
+    now[0] += 5.0  # the reader paused: the next frame comes at once, then 0.1 s apart again
+    assert not paced.read()[0] and slept == [0.1, 0.1]

@@ -233,8 +233,10 @@ class LiveSource:
 
 
 class PacedCapture:
-    """``capture`` read no faster than ``fps`` frames a second: frame k is handed out no
-    earlier than k / fps seconds after the first, as a camera would deliver it."""
+    """``capture`` read no faster than ``fps`` frames a second, as a camera delivers it:
+    a frame is handed out no earlier than 1 / fps after the one before. A pause of the
+    reader (the first frame is read at open, the next ones once the run starts) is not
+    made up by a burst of frames."""
 
     def __init__(
         self,
@@ -250,17 +252,14 @@ class PacedCapture:
         self.fps = float(fps)
         self._clock = clock
         self._sleep = sleep
-        self._start: float | None = None
-        self._count = 0
+        self._last: float | None = None
 
     def read(self) -> tuple[bool, np.ndarray | None]:
         now = self._clock()
-        if self._start is None:
-            self._start = now
-        due = self._start + self._count / self.fps
+        due = now if self._last is None else self._last + 1.0 / self.fps
         if now < due:
             self._sleep(due - now)
-        self._count += 1
+        self._last = max(due, now)
         return self._cap.read()
 
     def isOpened(self) -> bool:  # noqa: N802 (OpenCV's name)
