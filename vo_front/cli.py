@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING
 
 from synthetic.errors import SyntheticError
 from tracker.errors import TrackerError
+from vo_front import __version__
 from vo_front.errors import VoFrontError
 
 if TYPE_CHECKING:
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vo-front",
         description="Run the monocular VO front-end on a sequence (or the built-in synthetic one).",
     )
+    p.add_argument("--version", action="version", version=f"vo-front {__version__}")
     p.add_argument(
         "sequence",
         nargs="?",
