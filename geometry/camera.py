@@ -98,18 +98,22 @@ class Camera(abc.ABC):
     # --- intrinsics -------------------------------------------------------------------
     @property
     def fx(self) -> float:
+        """Focal length in x (px)."""
         return float(self.K[0, 0])
 
     @property
     def fy(self) -> float:
+        """Focal length in y (px)."""
         return float(self.K[1, 1])
 
     @property
     def cx(self) -> float:
+        """Principal point x (px)."""
         return float(self.K[0, 2])
 
     @property
     def cy(self) -> float:
+        """Principal point y (px)."""
         return float(self.K[1, 2])
 
     @property

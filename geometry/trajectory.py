@@ -101,6 +101,7 @@ class Trajectory:
         )
 
     def copy(self) -> Trajectory:
+        """A deep copy."""
         return Trajectory(self.timestamps, self.poses)
 
     # --- transforms ----------------------------------------------------------------------

@@ -37,6 +37,7 @@ class TrackOutput:
 
     @classmethod
     def empty(cls) -> TrackOutput:
+        """The output for no points."""
         return cls(
             points=np.zeros((0, 2), np.float32),
             status=np.zeros((0,), np.uint8),
@@ -61,6 +62,7 @@ class Detections:
 
     @classmethod
     def empty(cls) -> Detections:
+        """No detections."""
         return cls(np.zeros((0, 2), np.float32), np.zeros((0,), np.float32))
 
     def __len__(self) -> int:

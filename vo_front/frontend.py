@@ -78,6 +78,7 @@ class Tracks:
 
     @property
     def is_new(self) -> np.ndarray:
+        """Mask of the tracks born in this frame."""
         return self.status == "new"
 
 

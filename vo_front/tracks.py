@@ -40,6 +40,7 @@ class EndedTracks:
 
     @classmethod
     def empty(cls) -> EndedTracks:
+        """A record of no tracks."""
         return cls(
             ids=np.zeros(0, np.int64),
             pixels=np.zeros((0, 2), np.float32),
@@ -56,6 +57,7 @@ class EndedTracks:
 
     @staticmethod
     def concat(parts: list[EndedTracks]) -> EndedTracks:
+        """All the ``parts`` in one record, in order."""
         parts = [p for p in parts if len(p)]
         if not parts:
             return EndedTracks.empty()
