@@ -1,4 +1,4 @@
-"""Trajectory alignment (Umeyama) and error metrics: ATE and RPE.
+"""Trajectory alignment (Umeyama) and error metrics: ATE, RPE and the KITTI odometry error.
 
 Estimated and reference trajectories are compared pose by pose: they must have the
 same length, pose i of one corresponding to pose i of the other (use
@@ -18,11 +18,14 @@ from geometry.trajectory import Trajectory
 
 __all__ = [
     "ATE",
+    "KITTI_LENGTHS",
     "RPE",
+    "KittiError",
     "absolute_trajectory_error",
     "align_trajectory",
     "ate_rmse",
     "estimate_alignment",
+    "kitti_error",
     "path_length",
     "relative_pose_error",
     "umeyama_alignment",
@@ -191,3 +194,97 @@ def path_length(traj: Trajectory) -> float:
     if len(traj) < 2:
         return 0.0
     return float(np.sum(np.linalg.norm(np.diff(traj.positions, axis=0), axis=1)))
+
+
+# Segment lengths of the KITTI odometry benchmark (100-800), preceded by shorter ones so that
+# sequences of a few hundred metres or less get the metric too.
+KITTI_LENGTHS = (25.0, 50.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
+
+
+@dataclass
+class KittiError:
+    """The KITTI odometry error: relative pose error over path segments of fixed lengths.
+
+    ``trans_percent``: mean translation error, % of the segment length; ``rot_deg_per_100``:
+    mean rotation error in degrees per 100 units of segment length (deg / 100 m); both
+    averaged over every segment (every start frame and every length in ``lengths``).
+    ``per_length``: length -> (trans %, rot deg / 100, segments) for each length alone.
+    """
+
+    trans_percent: float
+    rot_deg_per_100: float
+    lengths: tuple[float, ...]
+    segments: int
+    per_length: dict[float, tuple[float, float, int]] = field(default_factory=dict, repr=False)
+
+
+def kitti_error(
+    est: Trajectory,
+    ref: Trajectory,
+    lengths: tuple[float, ...] | None = None,
+    align: AlignMode = "sim3",
+    step: int = 1,
+) -> KittiError:
+    """The KITTI devkit's odometry error of ``est`` against ``ref``.
+
+    For each start frame ``i`` (every ``step``-th) and each segment length ``L``, the end
+    frame ``j`` is the first whose distance along the reference path from ``i`` exceeds
+    ``L``; the segment's error is ``E = inv(ref_i^-1 ref_j) est_i^-1 est_j``, scored as
+    ``|t(E)| / L`` and ``angle(E) / L`` (the devkit divides by the nominal ``L``). Start
+    frames with no such ``j`` give no segment. ``lengths`` defaults to the `KITTI_LENGTHS`
+    that the reference path is long enough for; ValueError when it is shorter than all of
+    them. ``align`` as for `relative_pose_error`: ``sim3`` / ``scale`` rescale the
+    estimate's translations by the fitted scale first (monocular VO has no scale).
+    """
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+        raise ValueError(f"kitti_error step must be a positive integer (frames), got {step!r}")
+    if align not in _MODES:
+        raise ValueError(f"unknown alignment mode {align!r}; use one of {list(_MODES)}")
+    _check_pair(est, ref)
+    steps = np.linalg.norm(np.diff(ref.positions, axis=0), axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(steps)])
+    total = float(dist[-1])
+    if lengths is None:
+        lengths = tuple(L for L in KITTI_LENGTHS if L < total)
+        if not lengths:
+            raise ValueError(
+                f"reference path of {total:.4g} is shorter than the shortest KITTI segment "
+                f"({KITTI_LENGTHS[0]:g}); pass shorter lengths="
+            )
+    lengths = tuple(float(L) for L in lengths)
+    if not lengths or min(lengths) <= 0:
+        raise ValueError(f"kitti_error lengths must be positive, got {lengths!r}")
+    s = estimate_alignment(est, ref, align)[0] if align in ("sim3", "scale") else 1.0
+    pe = est.poses.copy()
+    pe[:, :3, 3] *= s
+    pr = ref.poses
+    starts = np.arange(0, len(ref), step)
+    per_length: dict[float, tuple[float, float, int]] = {}
+    trans, rot = [], []
+    for L in lengths:
+        ends = np.searchsorted(dist, dist[starts] + L, side="right")
+        ok = ends < len(ref)
+        i, j = starts[ok], ends[ok]
+        if not len(i):
+            per_length[L] = (float("nan"), float("nan"), 0)
+            continue
+        rel_r = se3_inverse(pr[i]) @ pr[j]
+        rel_e = se3_inverse(pe[i]) @ pe[j]
+        E = se3_inverse(rel_r) @ rel_e
+        t_err = np.linalg.norm(E[:, :3, 3], axis=1) / L
+        r_err = np.degrees(np.atleast_1d(rotation_angle(E[:, :3, :3]))) / L
+        per_length[L] = (100.0 * float(t_err.mean()), 100.0 * float(r_err.mean()), len(i))
+        trans.append(t_err)
+        rot.append(r_err)
+    if not trans:
+        raise ValueError(
+            f"reference path of {total:.4g} is shorter than every segment length {lengths}"
+        )
+    t_all, r_all = np.concatenate(trans), np.concatenate(rot)
+    return KittiError(
+        trans_percent=100.0 * float(t_all.mean()),
+        rot_deg_per_100=100.0 * float(r_all.mean()),
+        lengths=lengths,
+        segments=len(t_all),
+        per_length=per_length,
+    )

@@ -1,4 +1,4 @@
-"""Umeyama alignment, ATE and RPE on constructed trajectories with known answers."""
+"""Umeyama alignment, ATE, RPE and the KITTI error on hand-made trajectories with known answers."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from geometry.metrics import (
     align_trajectory,
     ate_rmse,
     estimate_alignment,
+    kitti_error,
     path_length,
     relative_pose_error,
     umeyama_alignment,
@@ -151,3 +152,51 @@ def test_path_length():
     tr = Trajectory(ts, make_pose(np.repeat(np.eye(3)[None], 4, 0), pos))
     assert path_length(tr) == pytest.approx(7.0)
     assert path_length(tr[:1]) == 0.0
+
+
+def _straight(n: int, step: np.ndarray, extra_yaw_deg: float = 0.0) -> Trajectory:
+    """``n`` poses, each ``step`` (4x4 relative motion) after the last, plus a yaw of
+    ``extra_yaw_deg`` per step."""
+    rel = step @ make_pose(exp_so3(np.radians([0.0, extra_yaw_deg, 0.0])), np.zeros(3))
+    poses = [np.eye(4)]
+    for _ in range(n - 1):
+        poses.append(poses[-1] @ rel)
+    return Trajectory(np.arange(n, dtype=float), np.array(poses))
+
+
+def test_kitti_error_of_a_hand_made_drive():
+    # 100 m straight ahead (z forward) at 1 m per frame.
+    ref = _straight(101, make_pose(np.eye(3), np.array([0.0, 0.0, 1.0])))
+    # 10 % too far per frame: a 25 m segment ends 26 frames on (the first past 25 m),
+    # 26 m driven vs 28.6 m estimated: 2.6 m off over the nominal 25 m.
+    long = _straight(101, make_pose(np.eye(3), np.array([0.0, 0.0, 1.1])))
+    err = kitti_error(long, ref, lengths=(25.0,), align="none")
+    assert err.trans_percent == pytest.approx(100 * 2.6 / 25)
+    assert err.rot_deg_per_100 == pytest.approx(0.0, abs=1e-9)
+    assert err.segments == 75 and err.per_length[25.0][2] == 75  # starts 0..74
+    # Sim(3) takes the scale away: a uniformly stretched estimate has no error.
+    assert kitti_error(long, ref, lengths=(25.0,)).trans_percent == pytest.approx(0, abs=1e-9)
+    # 0.1 deg of extra yaw per frame: 2.6 deg over a 25 m segment, 5.1 deg over 50 m.
+    turning = _straight(101, make_pose(np.eye(3), np.array([0.0, 0.0, 1.0])), 0.1)
+    err = kitti_error(turning, ref, lengths=(25.0, 50.0), align="none")
+    r25, r50 = err.per_length[25.0][1], err.per_length[50.0][1]
+    assert r25 == pytest.approx(100 * 2.6 / 25) and r50 == pytest.approx(100 * 5.1 / 50)
+    assert err.segments == 75 + 50
+    assert err.rot_deg_per_100 == pytest.approx((75 * r25 + 50 * r50) / 125)
+
+
+def test_kitti_error_lengths_follow_the_path():
+    ref = _straight(61, make_pose(np.eye(3), np.array([1.0, 0.0, 0.0])))  # 60 m
+    est = ref.transformed(make_pose(KNOWN_R, KNOWN_T), scale=KNOWN_S)
+    err = kitti_error(est, ref)
+    assert err.lengths == (25.0, 50.0)
+    assert err.trans_percent < 1e-9 and err.rot_deg_per_100 < 1e-6
+    assert kitti_error(est, ref, step=10).segments == 4 + 1  # starts 0..30 and 0, by 10
+    with pytest.raises(ValueError, match="shorter than the shortest"):
+        kitti_error(ref[:20], ref[:20])
+    with pytest.raises(ValueError, match="shorter than every"):
+        kitti_error(ref, ref, lengths=(100.0,))
+    with pytest.raises(ValueError, match="positive integer"):
+        kitti_error(ref, ref, step=0)
+    with pytest.raises(ValueError, match="associate"):
+        kitti_error(ref[:10], ref)
