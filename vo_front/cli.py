@@ -4,6 +4,7 @@
              [--max-frames N] [--gt-mode require|trim|ignore]
              [--camera INDEX|URL|FILE --calib camera.yaml [--realtime | --no-realtime]]
              [--out DIR] [--overwrite] [--no-rerun] [--no-plots] [--quiet]
+             [--save FILE] [--connect [ADDR]] [--serve]
 
 SEQ is any layout `vo_front.sequences.open_sequence` reads. Without SEQ, the built-in
 synthetic sequence is rendered into ``<out>/sequence/`` first and the run uses it.
@@ -19,6 +20,10 @@ Outputs in ``--out`` (default ``out/<sequence name>``): ``trajectory.txt`` (TUM)
 ``trajectory.online.txt``, ``tracks.csv``, ``recording.rrd`` (unless ``--no-rerun``),
 ``config.yaml`` (the resolved settings), ``metrics.json``, and the figures
 ``trajectory.png`` and ``errors.png`` (unless ``--no-plots``; `vo_front.plots`).
+The recording (`vo_front.rerun_log`) follows rerun's script conventions: ``--save FILE``
+writes it elsewhere, ``--connect [ADDR]`` also streams it to a running viewer (nothing
+listening there: one warning, and the file is still written), ``--serve`` also serves it
+to rerun's web viewer, and keeps serving after the run until Ctrl-C.
 Every file is written as the run goes, so a run stopped early (Ctrl-C, an error) leaves
 valid outputs of the frames done, with ``"partial": true`` in ``metrics.json``. Ctrl-C
 or SIGTERM stops after the current frame, so all files hold the same frames; a second
@@ -182,6 +187,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace the outputs of an earlier run in --out"
     )
     out.add_argument("--no-rerun", action="store_true", help="do not write the .rrd recording")
+    rec = p.add_argument_group("recording (rerun's --save / --connect / --serve)")
+    rec.add_argument(
+        "--save",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the .rrd recording to FILE (default: <out>/recording.rrd)",
+    )
+    rec.add_argument(
+        "--connect",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDR",
+        help="also stream the recording to a running viewer (start one with `rerun`); ADDR: "
+        "a port, HOST:PORT or rerun+http://HOST:PORT/relay (default: rerun's port 9876 on "
+        "this machine). Nothing listening there: a warning, and the run goes on",
+    )
+    rec.add_argument(
+        "--serve",
+        action="store_true",
+        help="also serve the recording to rerun's web viewer (opened in the browser when "
+        "one is found; its address is printed); after the run it serves until Ctrl-C",
+    )
     out.add_argument(
         "--no-plots", action="store_true", help="do not draw trajectory.png and errors.png"
     )
@@ -266,6 +295,7 @@ def run(args: argparse.Namespace, *, capture=None) -> dict:
     if args.synthetic_frames < 2:
         raise VoFrontError(f"--synthetic-frames {args.synthetic_frames}: use at least 2")
     _check_live_args(args)
+    _check_rerun_args(args)
     config = resolve_config(args)  # fail on a bad setting before rendering or touching --out
     live = args.camera is not None
     if live:
@@ -312,10 +342,9 @@ def run(args: argparse.Namespace, *, capture=None) -> dict:
         },
     )
     observers: list = [TrajectoryWriter(out / "trajectory.txt"), TracksWriter(out / "tracks.csv")]
-    if not args.no_rerun:
-        from vo_front.rerun_log import RerunLogger
-
-        observers.append(RerunLogger(out / "recording.rrd", seq.camera, recording_name=name))
+    recording = None if args.no_rerun else _open_recording(args, out, seq.camera, name)
+    if recording is not None:
+        observers.append(recording)
     plots = None
     if not args.no_plots:
         from vo_front.plots import PlotWriter
@@ -373,9 +402,60 @@ def run(args: argparse.Namespace, *, capture=None) -> dict:
                 )
         for note in plots.notes if plots is not None else ():
             print(f"vo-front: note: {note}", file=sys.stderr)
+    if recording is not None and recording.serving:
+        _serve_until_stopped(recording)
     summary = metrics.summary(partial=False)
     summary["out"] = str(out)
     return summary
+
+
+def _check_rerun_args(args: argparse.Namespace) -> None:
+    given = [f for f, v in (("--save", args.save), ("--connect", args.connect)) if v is not None]
+    given += ["--serve"] if args.serve else []
+    if args.no_rerun and given:
+        raise VoFrontError(f"--no-rerun and {' / '.join(given)} contradict; pass one of them")
+    if args.save is not None and args.save.is_dir():
+        raise VoFrontError(f"--save {args.save}: is a folder; name the .rrd file to write")
+
+
+def _open_recording(args: argparse.Namespace, out: Path, camera, name: str):
+    """The rerun logger of ``--save`` / ``--connect`` / ``--serve``; its notes as warnings."""
+    from vo_front.rerun_log import RerunLogger
+
+    path = args.save if args.save is not None else out / "recording.rrd"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        why = exc.strerror or exc
+        raise OutputWriteError(f"--save {path}: cannot create its folder ({why})") from None
+    recording = RerunLogger(
+        path,
+        camera,
+        connect=args.connect,
+        serve=args.serve,
+        recording_name=name,
+        on_note=lambda note: print(f"vo-front: warning: {note}", file=sys.stderr),
+    )
+    if recording.serving:
+        print(f"vo-front: web viewer at {recording.web_url}", file=sys.stderr)
+    return recording
+
+
+def _serve_until_stopped(recording) -> None:
+    """Keep ``--serve``'s web viewer up after the run until Ctrl-C / SIGTERM."""
+    print(
+        f"vo-front: every output is written; the web viewer at {recording.web_url} "
+        "serves the recording until Ctrl-C",
+        file=sys.stderr,
+    )
+    _STOP.requested = False  # a live run's Ctrl-C ended the run; the next one ends this
+    _wait_for_stop()
+    recording.shutdown()
+
+
+def _wait_for_stop() -> None:
+    while not _STOP.requested:
+        time.sleep(0.2)
 
 
 class _ConfigFile:
