@@ -4,11 +4,15 @@
     python experiments/long_run.py --frames 1000 --outputs  # + trajectory/tracks/metrics/.rrd
     python experiments/long_run.py --frames 1000 --outputs rerun   # only the .rrd logger
     python experiments/long_run.py --frames 500 --tracker transformer
+    python experiments/long_run.py --frames 5000 --width 640 --height 480 --outputs all
+    python experiments/long_run.py --frames 2000 --outputs rerun --connect 9876  # + a viewer
 
 One scene is built once; every frame is rendered in memory from the camera path
 (``SyntheticScene.render`` + the renderer's sensor noise), so nothing is written per frame
 unless ``--outputs`` attaches the CLI's writers and the rerun logger (into a temporary
-folder, reporting their sizes). Every ``--every`` frames it samples the process RSS
+folder, reporting their sizes); ``--connect`` also streams the recording to a running
+viewer (``rerun``, or ``rerun --serve-relay`` without a window), as ``vo-front --connect``
+does. Every ``--every`` frames it samples the process RSS
 (``/proc/self/status`` VmRSS), the live tracks, landmarks, the smoother's window and the
 state counts, and prints a markdown table; at the end, the ATE (Sim(3)-aligned) of the
 whole trajectory against the rendered path.
@@ -75,6 +79,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="attach the CLI's observers: all (default), files (trajectory, tracks, metrics) "
         "or rerun (the .rrd logger only)",
     )
+    p.add_argument(
+        "--connect",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDR",
+        help="with the .rrd logger, also stream to the viewer at ADDR (as vo-front --connect)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write samples and verdict here")
     return p.parse_args(argv)
 
@@ -104,6 +116,7 @@ def main(argv=None) -> int:
 
     observers: list = []
     tmp = None
+    streamed_to = None  # the viewer the recording also went to
     if args.outputs:
         from vo_front.outputs import MetricsWriter, TracksWriter, TrajectoryWriter
         from vo_front.rerun_log import RerunLogger
@@ -114,7 +127,14 @@ def main(argv=None) -> int:
             observers.append(TrajectoryWriter(out / "trajectory.txt"))
             observers.append(TracksWriter(out / "tracks.csv"))
         if args.outputs in ("all", "rerun"):
-            observers.append(RerunLogger(out / "recording.rrd", scene.camera))
+            rec = RerunLogger(
+                out / "recording.rrd",
+                scene.camera,
+                connect=args.connect,
+                on_note=lambda text: print(f"long_run: warning: {text}", flush=True),
+            )
+            observers.append(rec)
+            streamed_to = rec.viewer
         if args.outputs in ("all", "files"):
             observers.append(MetricsWriter(out / "metrics.json"))
 
@@ -226,6 +246,7 @@ def main(argv=None) -> int:
         "cpu_s": round(cpu, 1),
         "fps": round(args.frames / wall, 1),
         "outputs": args.outputs,
+        "streamed_to": streamed_to,
         "output_sizes_bytes": sizes,
         "load_average_end": round(os.getloadavg()[0], 2),
     }

@@ -120,7 +120,7 @@ class RerunConfig:
     point_radius: float = 2.0  # image pixels
     line_width: float = 2.0  # UI points, trajectories and ground truth
     trajectory_block: int = 100  # camera centres per world/trajectory/<block> strip
-    landmark_margin: float = 3.0  # see the module docstring
+    landmark_margin: float = 2.0  # see the module docstring
     ground_truth_samples: int = 4096  # (estimate, ground truth) pairs kept for the alignment
     flush_every: int = 10  # frames
     serve_memory_limit: str = "512MiB"  # what serve's relay keeps for late viewers
