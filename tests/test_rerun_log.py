@@ -317,8 +317,9 @@ def test_serve_hosts_a_relay_and_the_web_viewer(tmp_path, monkeypatch):
     monkeypatch.setattr(rl, "_SERVE_PORT", _dead_port())
     path = tmp_path / "served.rrd"
     log = _run(path, frames=3, serve=True)
-    assert log.serving and opened["connect_to"].startswith("rerun+http://127.0.0.1:")
-    assert opened["connect_to"] in log.web_url and opened["open_browser"] is True
+    relay = opened["connect_to"]
+    assert log.serving and relay.startswith("rerun+http://127.0.0.1:") and opened["open_browser"]
+    assert log.web_url.endswith("?url=" + relay.replace("+", "%2B"))
     log.close()  # the file is done, the relay still serves
     assert "/world/camera/image/tracks" in _entities(path)
     log.shutdown()
@@ -384,6 +385,6 @@ def test_cli_serve_plumbing(sequence, tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     assert cli.main(_argv(sequence, out, "--serve")) == 0
     err = capsys.readouterr().err
-    assert opened["connect_to"] in err and "until Ctrl-C" in err
+    assert opened["connect_to"].replace("+", "%2B") in err and "until Ctrl-C" in err
     assert waited == [True] and shut == [True]  # waited after the run, then stopped serving
     assert "/world/camera/image/tracks" in _entities(out / "recording.rrd")

@@ -54,7 +54,7 @@ import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlsplit
+from urllib.parse import quote, urlsplit
 
 # The footer-less file sink warns on every open; only that warning is silenced (a RUST_LOG
 # of the user's wins, and this has no effect once rerun was imported elsewhere).
@@ -317,7 +317,7 @@ class RerunLogger:
         if relay is not None:
             port = _free_port(_WEB_PORT)
             rr.serve_web_viewer(web_port=port, open_browser=True, connect_to=relay.uri)
-            self.web_url = f"http://127.0.0.1:{port}/?url={relay.uri}"
+            self.web_url = f"http://127.0.0.1:{port}/?url={quote(relay.uri, safe=':/')}"
         if recording_name:
             self.rec.send_recording_name(recording_name)
         self._traj = _Blocks("world/trajectory", self.config.trajectory_block)
