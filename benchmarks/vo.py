@@ -40,8 +40,6 @@ figure, ``--out/vo_summary.png`` (``--no-plots`` turns it off, and the runs' fig
 from __future__ import annotations
 
 import argparse
-import contextlib
-import functools
 import json
 import math
 import platform
@@ -51,7 +49,7 @@ import subprocess
 import sys
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a file: the repo root holds the benchmarks package
@@ -132,20 +130,6 @@ def gt_mode_for(seq: Path) -> tuple[str, str | None]:
     )
 
 
-@contextlib.contextmanager
-def _frontend_around(tracker) -> Iterator[None]:
-    """`vo_front.cli.run` builds its front-end around ``tracker`` (the CLI names trackers
-    by their config name only, and XFeat + LighterGlue has none)."""
-    import vo_front.frontend as fe
-
-    original = fe.Frontend
-    fe.Frontend = functools.partial(original, tracker=tracker)
-    try:
-        yield
-    finally:
-        fe.Frontend = original
-
-
 def run_one(
     seq: Path,
     tracker: str,
@@ -172,10 +156,7 @@ def run_one(
     argv += [a for text in overrides for a in ("--set", text)]
     argv += [] if max_frames is None else ["--max-frames", str(max_frames)]
     args = cli.build_parser().parse_args(argv)
-    with contextlib.ExitStack() as stack:
-        if tracker_object is not None:
-            stack.enter_context(_frontend_around(tracker_object))
-        m = cli.run(args)
+    m = cli.run(args, tracker=tracker_object)
     states = m.get("states", {})
     lost = int(states.get("lost", 0))
     return {

@@ -51,6 +51,7 @@ from vo_front import __version__
 from vo_front.errors import VoFrontError
 
 if TYPE_CHECKING:
+    from tracker.base import Tracker
     from vo_front.config import VOConfig
 
 __all__ = ["OUTPUT_FILES", "build_parser", "main", "resolve_config", "run"]
@@ -280,11 +281,12 @@ def _progress(total: int, quiet: bool):
     )
 
 
-def run(args: argparse.Namespace, *, capture=None) -> dict:
+def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = None) -> dict:
     """Run one sequence with parsed ``args``; returns the final metrics dict.
 
     ``capture``: an open capture object (``read()``, ``isOpened()``, ``release()``, like
     ``cv2.VideoCapture``) that ``--camera`` reads instead of opening its argument.
+    ``tracker``: a ready `tracker.base.Tracker` to run instead of the one the settings name.
     """
     from vo_front.frontend import Frontend
     from vo_front.outputs import MetricsWriter, TracksWriter, TrajectoryWriter
@@ -326,7 +328,7 @@ def run(args: argparse.Namespace, *, capture=None) -> dict:
         n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
         source, total = str(Path(seq_path).resolve()), len(seq)
         expected = n
-    frontend = Frontend(seq.camera, config)
+    frontend = Frontend(seq.camera, config, tracker=tracker)
 
     name = seq.name if live else Path(source).name
     _call(_ConfigFile(out / "config.yaml"), "write", config)
