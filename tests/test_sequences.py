@@ -279,6 +279,12 @@ def test_kitti_errors(tmp_path):
     write_kitti(root / "poses.txt", Trajectory(np.arange(4.0), poses(4)))
     with pytest.raises(GroundTruthError, match=r"holds 4 poses but the sequence has 3 images"):
         open_sequence(root)
+    write_kitti(root / "poses.txt", Trajectory(np.arange(2.0), poses(2)))
+    with pytest.raises(GroundTruthError, match=r"holds 2 poses .* --gt-mode trim"):
+        open_sequence(root)
+    trimmed = open_sequence(root, gt_mode="trim")  # the poses cover the first two images
+    assert len(trimmed) == 2 and np.allclose(trimmed[1].gt_pose, poses(2)[1])
+    assert len(open_sequence(root, gt_mode="ignore")) == 3
     (root / "poses.txt").write_text("1 0 0\n")
     with pytest.raises(GroundTruthError, match=r"poses\.txt:1: expected 12 numbers"):
         open_sequence(root)

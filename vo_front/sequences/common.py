@@ -115,17 +115,21 @@ def check_first_image(camera: Camera, first: Path, calib: Path | str) -> tuple[i
     return w, h
 
 
-def load_gt_file(path: Path, frame_count: int, frame_ts: np.ndarray) -> Trajectory:
-    """groundtruth.txt (TUM, timestamped) or poses.txt (KITTI, one per image) as read."""
+def load_gt_file(
+    path: Path, frame_count: int, frame_ts: np.ndarray, trim: bool = False
+) -> Trajectory:
+    """groundtruth.txt (TUM, timestamped) or poses.txt (KITTI, one per image) as read.
+    ``trim``: a KITTI file with fewer poses than images covers the first images only."""
     try:
         if _is_kitti_name(path):
             traj = read_kitti(path)
-            if len(traj) != frame_count:
+            if len(traj) > frame_count or (len(traj) < frame_count and not trim):
                 raise GroundTruthError(
                     f"{path} holds {len(traj)} poses but the sequence has {frame_count} "
-                    "images; a KITTI poses file needs exactly one pose per image, in order"
+                    "images; a KITTI poses file needs exactly one pose per image, in order "
+                    "(with fewer poses, --gt-mode trim runs the images they cover)"
                 )
-            return Trajectory(frame_ts, traj.poses)
+            return Trajectory(frame_ts[: len(traj)], traj.poses)
         return read_tum(path)
     except GroundTruthError:
         raise

@@ -40,7 +40,8 @@ def open_folder(root: Path, gt_max_dt: float = 0.02, gt_mode: GtMode = "require"
         poses_path, tum_path = root / "poses.txt", root / "groundtruth.txt"
         if poses_path.is_file():
             base = ts if ts is not None else np.arange(len(images), dtype=np.float64)
-            gt = load_gt_file(poses_path, len(images), base)
+            gt = load_gt_file(poses_path, len(images), base, trim=gt_mode == "trim")
+            keep[len(gt) :] = False
         elif tum_path.is_file():
             full = load_gt_file(tum_path, len(images), np.zeros(0))
             if ts is None:

@@ -88,5 +88,6 @@ def open_kitti(root: Path, gt_max_dt: float = 0.02, gt_mode: GtMode = "require")
     gt = None
     poses = _find_poses(root)
     if gt_mode != "ignore" and poses is not None:
-        gt = load_gt_file(poses, len(images), ts)
+        gt = load_gt_file(poses, len(images), ts, trim=gt_mode == "trim")
+        images, ts = images[: len(gt)], ts[: len(gt)]
     return ImageSequence(root.name, root, camera, images, ts, gt, layout="kitti")
