@@ -30,6 +30,7 @@ from tracker.denoise import denoise
 from tracker.errors import CheckpointError, TrackerError, TrackerInputError
 from tracker.model import TransformerTracker, sample_map
 from tracker.refine import PatchCache, RefineConfig, affine_match_score, refine_positions
+from tracker.runtime import autocast, autocast_dtype, select_device
 
 # a guess counts as another candidate only this far (px) from the tracked position
 GUESS_MIN_PX = 1.0
@@ -58,6 +59,10 @@ class LearnedConfig:
     fb_threshold: float = 12.0  # px a point may miss its start by on the way back
     # torch CPU threads (process-wide); 1 is robust on a shared CPU. None = torch's setting
     num_threads: int | None = 1
+    device: str = "auto"  # where the network runs: auto (CUDA, then MPS, then CPU), cpu, cuda, mps
+    # autocast of the backbone and attention stack on a GPU: fp32 (off) | bf16 | fp16; the
+    # matching, the fine regression and the polish stay float32, and the CPU always runs fp32
+    precision: str = "fp32"
     # torch.compile the attention stack (inductor; needs a C++ compiler, compiles on load)
     compile: bool = False
     # frames whose estimated noise std exceeds denoise_threshold grey levels (None = never)
@@ -120,11 +125,15 @@ class LearnedTracker(Tracker):
             except TypeError as exc:
                 raise TrackerInputError(f"LearnedConfig.refine: {exc}") from None
         self.config = config
+        self.device = select_device(config.device)
+        self._autocast = autocast_dtype(config.precision, self.device)
         if config.num_threads:
             torch.set_num_threads(int(config.num_threads))
         self.weights = Path(config.weights) if config.weights else shipped_weights()
-        backbone, self.model, blob = load_tracker_modules(self.weights)
-        self.backbone = fused_for_inference(backbone)  # BatchNorms folded: inference only
+        backbone, model, blob = load_tracker_modules(self.weights)
+        self.model = model.to(self.device)
+        # BatchNorms folded: inference only
+        self.backbone = fused_for_inference(backbone).to(self.device)
         recommended = bool(blob.get("config", {}).get("use_fine", False))
         self.use_fine = recommended if config.use_fine is None else bool(config.use_fine)
         self.meta = blob.get("meta", {})
@@ -135,11 +144,11 @@ class LearnedTracker(Tracker):
         """`torch.compile` the attention stack, warmed up on small inputs of three sizes so
         that compilation (and its failures) happen here and the query count stays dynamic."""
         stack = torch.compile(self.model.attention, dynamic=True)
-        d = self.model.conf["d_model"]
+        d, dev = self.model.conf["d_model"], self.device
         try:
-            with torch.inference_mode():
+            with torch.inference_mode(), autocast(dev, self._autocast):
                 for n, m in ((5, 17), (7, 33), (9, 65)):
-                    stack(torch.zeros(1, n, d), torch.zeros(1, m, d))
+                    stack(torch.zeros(1, n, d, device=dev), torch.zeros(1, m, d, device=dev))
         except Exception as exc:  # inductor / C++ compiler failures have many types
             raise TrackerError(f"LearnedConfig.compile: torch.compile failed ({exc})") from None
         self.model.attention = stack
@@ -149,16 +158,18 @@ class LearnedTracker(Tracker):
     def prepare(self, image: np.ndarray) -> LearnedFeatures:
         cfg = self.config
         image = denoise(check_image(image), cfg.denoise_threshold, cfg.denoise_sigma)
-        x = torch.from_numpy(image).float().div_(255.0)[None, None]
-        out = self.backbone(x, with_fine=True)
+        x = torch.from_numpy(image).to(self.device).float().div_(255.0)[None, None]
+        with autocast(self.device, self._autocast):
+            out = self.backbone(x, with_fine=True)
+        feats = out.feats.float()
         return LearnedFeatures(
             image=image,
             shape=(int(image.shape[0]), int(image.shape[1])),
-            feats=out.feats,
-            feats_unit=F.normalize(out.feats, dim=1),
-            keypoint_logits=out.keypoint_logits,
-            reliability=out.reliability,
-            fine=out.fine,
+            feats=feats,
+            feats_unit=F.normalize(feats, dim=1),
+            keypoint_logits=out.keypoint_logits.float(),
+            reliability=out.reliability.float(),
+            fine=out.fine.float(),
         )
 
     @staticmethod
@@ -184,7 +195,8 @@ class LearnedTracker(Tracker):
 
     def _tokens(self, f: LearnedFeatures) -> torch.Tensor:
         if f.tokens is None:  # cached: every call into this frame (anchored, chained, FB)
-            f.tokens = self.model.image_tokens(f.feats_unit)
+            with autocast(self.device, self._autocast):
+                f.tokens = self.model.image_tokens(f.feats_unit)
         return f.tokens
 
     @torch.inference_mode()
@@ -196,21 +208,24 @@ class LearnedTracker(Tracker):
         fine: bool = True,
         predicted: np.ndarray | None = None,
     ):
-        p = torch.from_numpy(pts)[None]
+        dev = self.device
+        p = torch.from_numpy(pts).to(dev)[None]
         search = None
         if predicted is not None:
-            search = (torch.from_numpy(predicted)[None], float(self.config.search_radius))
-        out = self.model.match_coarse(
-            a.feats_unit, p, b.feats_unit, tokens2=self._tokens(b), search=search
-        )
+            search = (torch.from_numpy(predicted).to(dev)[None], float(self.config.search_radius))
+        tokens = self._tokens(b)
+        with autocast(dev, self._autocast):
+            out = self.model.match_coarse(
+                a.feats_unit, p, b.feats_unit, tokens2=tokens, search=search
+            )
         pos = out["coarse"]
         if fine and self.use_fine:
             maps = (self._fine_map(a), self._fine_map(b))
             pos = self.model.refine(out, a.fine, p, b.fine, maps=maps)
         return (
-            pos[0].numpy().astype(np.float32),
-            out["confidence"][0].numpy().astype(np.float32),
-            out["is_ocl"][0].numpy(),
+            pos[0].cpu().numpy().astype(np.float32),
+            out["confidence"][0].cpu().numpy().astype(np.float32),
+            out["is_ocl"][0].cpu().numpy(),
         )
 
     def track(
@@ -324,6 +339,7 @@ class LearnedTracker(Tracker):
         k = int(self.config.nms_size)
         # NMS: a pixel is a peak where it equals its k x k maximum. cv2.dilate computes the
         # same as max_pool2d(k, stride=1, padding=k // 2), much faster on a full-size map.
+        heat = heat.cpu()  # the rest is cheap next to the copy; OpenCV runs on the CPU
         heat_np = np.ascontiguousarray(heat[0, 0].numpy())
         local_max = torch.from_numpy(cv2.dilate(heat_np, np.ones((k, k), np.uint8)))[None, None]
         peaks = (heat == local_max) & (heat > 0)
@@ -331,7 +347,7 @@ class LearnedTracker(Tracker):
         if len(xs) == 0:
             return Detections.empty()
         pts = torch.stack([xs, ys], -1).float()
-        rel = sample_map(features.reliability, pts[None], 8)[0, :, 0]
+        rel = sample_map(features.reliability.cpu(), pts[None], 8)[0, :, 0]
         scores = heat[0, 0, ys, xs] * rel
         # XFeat's threshold; when too few peaks pass it, all peaks compete (front-end refill).
         strong = heat[0, 0, ys, xs] > self.config.detection_threshold

@@ -65,6 +65,11 @@ def sample_map(fmap: torch.Tensor, points: torch.Tensor, stride: int) -> torch.T
     return out[..., 0].transpose(1, 2)
 
 
+def full_precision(like: torch.Tensor):
+    """Autocast off on ``like``'s device: the matching and regression stay in float32."""
+    return torch.autocast(like.device.type, enabled=False)
+
+
 def cell_centres(h: int, w: int, device=None) -> torch.Tensor:
     """Pixel centres (h*w, 2) of the 8x8 cells of an (h, w) grid, row-major."""
     ys, xs = torch.meshgrid(
@@ -317,7 +322,9 @@ class TransformerTracker(nn.Module):
         x1 = self.encoder(desc1, normalize_points(points1, h1, w1))
         x2 = self.image_tokens(f2n) if tokens2 is None else tokens2
         x1, x2 = self.attention(x1, x2)
-        out = self.coarse(x1, x2, h2, w2, with_log_prob, search)
+        with full_precision(x1):  # under GPU autocast the network ran in bf16 / fp16
+            x1, x2 = x1.float(), x2.float()
+            out = self.coarse(x1, x2, h2, w2, with_log_prob, search)
         out["query_token"] = x1
         return out
 
@@ -339,6 +346,10 @@ class TransformerTracker(nn.Module):
         coarse, token = out["coarse"], out["query_token"]
         if detach:
             coarse, token = coarse.detach(), token.detach()
-        if maps is None:
-            maps = (self.fine.fine_map(fine1, out["f1n"]), self.fine.fine_map(fine2, out["f2n"]))
-        return self.fine(maps[0], points1, maps[1], coarse, token)
+        with full_precision(coarse):
+            if maps is None:
+                maps = (
+                    self.fine.fine_map(fine1, out["f1n"]),
+                    self.fine.fine_map(fine2, out["f2n"]),
+                )
+            return self.fine(maps[0], points1, maps[1], coarse, token)

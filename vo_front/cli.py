@@ -176,6 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="override one setting, e.g. --set tracker.name=klt --set frontend.border_band=null"
         " (repeatable; applied last)",
     )
+    algo.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda", "mps"),
+        default=None,
+        help="where the learned tracker runs (sets tracker.transformer.device): auto picks "
+        "CUDA, then MPS, then the CPU, and says which; a named GPU that is missing is an error",
+    )
     out = p.add_argument_group("output")
     out.add_argument(
         "--out",
@@ -222,12 +229,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def resolve_config(args: argparse.Namespace) -> VOConfig:
-    """The run's settings: defaults, then ``--config``, ``--tracker`` and ``--set``."""
+    """The run's settings: defaults, then ``--config``, ``--tracker``, ``--device`` and
+    ``--set``."""
     from vo_front.config import VOConfig
 
     config = VOConfig.load(args.config) if args.config is not None else VOConfig()
-    tracker = [f"tracker.name={args.tracker}"] if args.tracker else []
-    return config.override([*tracker, *args.overrides])
+    own = [f"tracker.name={args.tracker}"] if args.tracker else []
+    device = getattr(args, "device", None)
+    own += [f"tracker.transformer.device={device}"] if device else []
+    return config.override([*own, *args.overrides])
+
+
+def _check_device(config: VOConfig) -> None:
+    """A learned tracker's named device that is not there fails here, before any output."""
+    if config.tracker.name == "transformer":
+        from tracker.runtime import select_device
+
+        select_device(config.tracker.transformer.device)
 
 
 def _check_out(out: Path, overwrite: bool) -> None:
@@ -299,6 +317,8 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
     _check_live_args(args)
     _check_rerun_args(args)
     config = resolve_config(args)  # fail on a bad setting before rendering or touching --out
+    if tracker is None:
+        _check_device(config)
     live = args.camera is not None
     if live:
         seq = _open_live(args, capture)  # fail before touching --out
@@ -329,6 +349,10 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
         source, total = str(Path(seq_path).resolve()), len(seq)
         expected = n
     frontend = Frontend(seq.camera, config, tracker=tracker)
+    device = getattr(frontend.tracker, "device", None)
+    if device is not None and not args.quiet and config.tracker.transformer.device == "auto":
+        where = getattr(device, "type", device)
+        print(f"vo-front: the learned tracker runs on {where} (--device auto)", file=sys.stderr)
 
     name = seq.name if live else Path(source).name
     _call(_ConfigFile(out / "config.yaml"), "write", config)
