@@ -162,7 +162,7 @@ class LearnedTracker(Tracker):
         with autocast(self.device, self._autocast):
             out = self.backbone(x, with_fine=True)
         feats = out.feats.float()
-        return LearnedFeatures(
+        f = LearnedFeatures(
             image=image,
             shape=(int(image.shape[0]), int(image.shape[1])),
             feats=feats,
@@ -171,6 +171,12 @@ class LearnedTracker(Tracker):
             reliability=out.reliability.float(),
             fine=out.fine.float(),
         )
+        # what the frame needs as image 2, made here so that a pipelined front-end makes it
+        # in its worker thread (Frontend.prefetch) while the previous frame is tracked
+        self._tokens(f)
+        if self.use_fine:
+            self._fine_map(f)
+        return f
 
     @staticmethod
     def _check_features(f: LearnedFeatures, argument: str) -> None:

@@ -384,7 +384,8 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
     t0 = time.perf_counter()
     completed = False
     try:
-        for i, timestamp, frame in _live_frames(seq, n) if live else _sequence_frames(seq, n):
+        frames = _live_frames(seq, n) if live else _sequence_frames(seq, n, frontend.prefetch)
+        for i, timestamp, frame in frames:
             if isinstance(frame, VoFrontError):  # unreadable / missing frame: note it, go on
                 result = frontend.skip(timestamp, f"frame {i}: {frame}; skipped")
                 gt = None
@@ -417,6 +418,7 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
     finally:
         if bar is not None:
             bar.close()
+        frontend.close()
         seq.close()
         for obs in observers:
             try:
@@ -537,16 +539,28 @@ def _open_live(args: argparse.Namespace, capture=None):
     return open_camera(args.camera, camera, realtime=args.realtime, capture=capture)
 
 
-def _sequence_frames(seq, n: int):
-    """(index, timestamp, frame) for frames 0..n-1; a frame that cannot be read is its error."""
-    for i in range(n):
-        _STOP.check()  # a Ctrl-C / SIGTERM since the last frame: stop here
+def _sequence_frames(seq, n: int, prefetch=None):
+    """(index, timestamp, frame) for frames 0..n-1; a frame that cannot be read is its error.
+
+    Frame i + 1 is read before frame i is handed on and its image given to ``prefetch``
+    (`Frontend.prefetch`), so that its backbone runs while frame i is processed.
+    """
+
+    def read(i: int):
         try:
             frame = seq[i]
         except VoFrontError as exc:
-            yield i, _guess_timestamp(seq, i), exc
-        else:
-            yield i, frame.timestamp, frame
+            return i, _guess_timestamp(seq, i), exc
+        return i, frame.timestamp, frame
+
+    ahead = None
+    for i in range(n):
+        _STOP.check()  # a Ctrl-C / SIGTERM since the last frame: stop here
+        item = ahead or read(i)
+        ahead = read(i + 1) if i + 1 < n else None
+        if prefetch is not None and ahead is not None and not isinstance(ahead[2], Exception):
+            prefetch(ahead[2].image)
+        yield item
 
 
 def _live_frames(live, n: int | None):

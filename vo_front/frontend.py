@@ -38,6 +38,8 @@ fresh detections when texture returns.
 from __future__ import annotations
 
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -172,6 +174,8 @@ class Frontend:
         self._klt_ids = np.zeros(0, np.int64)  # KLT moves these until the next anchor
         self._index = 0
         self._last_timestamp: float | None = None
+        self._worker: ThreadPoolExecutor | None = None  # made by the first `prefetch`
+        self._pending: deque[tuple[np.ndarray, Future]] = deque()  # (grey image, its prepare)
 
     @property
     def border_fallback(self) -> bool:
@@ -198,6 +202,51 @@ class Frontend:
         index = self._index
         self._index += 1
         return self._skipped(index, timestamp, message, time.perf_counter())
+
+    def prefetch(self, image: np.ndarray) -> Future | None:
+        """Start ``tracker.prepare`` of ``image``, a frame that a coming `process` call gets,
+        in a worker thread: a two-stage pipeline. Called for frame i + 1 before `process` of
+        frame i, the backbone of the next frame runs on another core while this thread
+        tracks, estimates and logs the current one. The results are the same as without it;
+        `process` of an image that was not prefetched prepares it itself. At most two
+        frames wait (the one being processed next and the one after). Returns the worker's
+        future (None for an image that `process` will reject)."""
+        try:
+            grey = _to_grey(image, self._index + len(self._pending))
+        except VoFrontError:
+            return None  # `process` reports it
+        if grey is image:
+            grey = grey.copy()  # the caller may reuse its buffer for the frame after
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vo-prepare")
+        while len(self._pending) >= 2:
+            self._drop_oldest()
+        future = self._worker.submit(self.tracker.prepare, grey)
+        self._pending.append((grey, future))
+        return future
+
+    def close(self) -> None:
+        """Stop the `prefetch` worker thread (a later `prefetch` starts a new one)."""
+        while self._pending:
+            self._drop_oldest()
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
+            self._worker = None
+
+    def _drop_oldest(self) -> None:
+        _, future = self._pending.popleft()
+        if not future.cancel():
+            future.exception()  # wait for it; the error of a frame never processed is moot
+
+    def _prepare(self, grey: np.ndarray):
+        """The tracker's features of ``grey``: the `prefetch` result when it was this image
+        (earlier prefetched frames that were never processed are dropped)."""
+        for k, (image, _) in enumerate(self._pending):
+            if image.shape == grey.shape and np.array_equal(image, grey):
+                for _ in range(k):
+                    self._drop_oldest()
+                return self._pending.popleft()[1].result()
+        return self.tracker.prepare(grey)
 
     # ------------------------------------------------------------------ one frame
     def process(self, image: np.ndarray, timestamp: float) -> FrameResult:
@@ -234,7 +283,7 @@ class Frontend:
             )
 
         t = time.perf_counter()
-        feats = self.tracker.prepare(grey)
+        feats = self._prepare(grey)  # with `prefetch`: the wait for the worker
         timings["prepare"] = _ms(t)
 
         notes: list[str] = []
