@@ -643,6 +643,7 @@ def main(argv=None) -> int:
         "target_tracks": args.vo_config.frontend.redetect.target_tracks,
         "warmup": args.warmup,
         "rerun_logging": not args.no_log,
+        "pipeline": args.pipeline == "on",
         "ours_config": args.ours,
         "config": args.vo_config.to_dict(),
         "in_process": bool(args.in_process),
