@@ -345,7 +345,7 @@ class LearnedTracker(Tracker):
         k = int(self.config.nms_size)
         # NMS: a pixel is a peak where it equals its k x k maximum. cv2.dilate computes the
         # same as max_pool2d(k, stride=1, padding=k // 2), much faster on a full-size map.
-        heat = heat.cpu()  # the rest is cheap next to the copy; OpenCV runs on the CPU
+        heat = heat.cpu()  # NMS (OpenCV) and the spread run on the CPU
         heat_np = np.ascontiguousarray(heat[0, 0].numpy())
         local_max = torch.from_numpy(cv2.dilate(heat_np, np.ones((k, k), np.uint8)))[None, None]
         peaks = (heat == local_max) & (heat > 0)
