@@ -441,7 +441,7 @@ def test_anchored_tracking_guesses_each_tracks_constant_velocity_position():
     np.testing.assert_allclose(klt.guesses[1][old], expected, atol=1e-4)
     np.testing.assert_allclose(np.median(before.velocity[old], axis=0), [-2, 0], atol=0.2)
     assert np.isnan(klt.guesses[1][~old]).all()
-    chained = Frontend(CAM, _config("klt"), tracker=_GuessRecordingKLT(), odometry=None)
+    chained = Frontend(CAM, _config(anchored=False), tracker=_GuessRecordingKLT(), odometry=None)
     for k, img in enumerate(frames):
         chained.process(img, 0.1 * k)
     assert not chained.anchored and chained.tracker.guesses == [None] * 3

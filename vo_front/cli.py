@@ -428,7 +428,7 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
                     f"vo-front: warning: closing {type(obs).__name__} failed: {exc}",
                     file=sys.stderr,
                 )
-        for note in plots.notes if plots is not None else ():
+        for note in plots.notes if plots is not None and completed else ():
             print(f"vo-front: note: {note}", file=sys.stderr)
     if recording is not None and recording.serving:
         _serve_until_stopped(recording)
