@@ -194,7 +194,7 @@ class QueryDetector:
         pts = torch.stack([xs, ys], -1).float()
         score = heat[0, 0, ys, xs] * sample_map(f.reliability, pts[None], 8)[0, :, 0]
         order = torch.argsort(-score)[: self.count]
-        return pts[order].numpy().astype(np.float32)
+        return pts[order].cpu().numpy().astype(np.float32)
 
 
 # --------------------------------------------------------------------------- scoring
