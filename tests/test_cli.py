@@ -252,3 +252,33 @@ def test_a_bad_config_file_names_the_file_and_key(sequence, tmp_path, capsys):
         assert cli.main([str(sequence), "--quiet", "--config", str(bad)]) == 2
         err = capsys.readouterr().err
         assert str(bad) in err and message in err, text
+
+
+def test_the_synopses_agree_with_the_parser():
+    """README, vo_front/cli.py and examples/run_sequence.py show one synopsis, and it names
+    only options the parser has (and all of them but the built-in sequence's and --version)."""
+    import itertools
+    import re
+
+    def synopsis(text: str) -> str:
+        first, *rest = text[text.index("vo-front [SEQ]") :].splitlines()
+        more = itertools.takewhile(lambda line: line.strip().startswith("["), rest)
+        return " ".join(" ".join([first, *more]).split())
+
+    texts = [
+        (ROOT / "README.md").read_text(),
+        cli.__doc__,
+        (ROOT / "examples" / "run_sequence.py").read_text(),
+    ]
+    shown = {synopsis(t) for t in texts}
+    assert len(shown) == 1, shown
+    named = set(re.findall(r"--[a-z][a-z-]*", shown.pop()))
+    options = {o for a in cli.build_parser()._actions for o in a.option_strings}
+    assert named <= options
+    assert options - named == {
+        "-h",
+        "--help",
+        "--version",
+        "--synthetic-frames",
+        "--synthetic-profile",
+    }

@@ -1,7 +1,7 @@
 """``vo-front`` / ``python examples/run_sequence.py``: run the front-end on a sequence.
 
     vo-front [SEQ] [--tracker transformer|klt] [--config FILE] [--set KEY=VALUE ...]
-             [--max-frames N] [--gt-mode require|trim|ignore]
+             [--device auto|cpu|cuda|mps] [--max-frames N] [--gt-mode require|trim|ignore]
              [--camera INDEX|URL|FILE --calib camera.yaml [--realtime | --no-realtime]]
              [--out DIR] [--overwrite] [--no-rerun] [--no-plots] [--quiet]
              [--save FILE] [--connect [ADDR]] [--serve]
