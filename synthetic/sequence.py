@@ -32,8 +32,7 @@ from synthetic.trajectory_profiles import camera_path, path_stats
 
 __all__ = ["render_sequence", "render_sequence_stats"]
 
-# synthetic.yaml's generator tag, kept as it is so that equal configs keep rendering equal files
-GENERATOR = "vo_front.synthetic"
+GENERATOR = "synthetic"  # synthetic.yaml's generator tag: the package that rendered the files
 
 
 def _prepare(out: Path) -> None:
