@@ -333,6 +333,7 @@ class RerunLogger:
 
     @property
     def serving(self) -> bool:
+        """Whether the recording is also served to rerun's web viewer (``--serve``)."""
         return self.web_url is not None
 
     def _log_static(self) -> None:
