@@ -125,11 +125,11 @@ class PlotWriter:
             self.notes.append("trajectory.png left out: fewer than two posed frames")
             return None
         fig, ax = plt.subplots(figsize=(6.5, 6))
-        aligned = _aligned(est, ref)
+        aligned, why = _aligned(est, ref)
         if aligned is None:
             p = est.positions @ plane_axes(est.positions).T
             ax.plot(p[:, 0], p[:, 1], color="#d62728", lw=1.5, label="estimate")
-            ax.set_title("top view of the estimate (no ground truth)")
+            ax.set_title(f"top view of the estimate ({why})")
         else:
             axes = plane_axes(ref.positions)
             g, p = ref.positions @ axes.T, aligned.positions @ axes.T
@@ -149,10 +149,10 @@ class PlotWriter:
             self.notes.append("errors.png left out: fewer than two processed frames")
             return None
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6))
-        aligned = _aligned(est, ref)
+        aligned, why = _aligned(est, ref)
         if aligned is None:
-            self.notes.append("errors.png: no error curve (no ground truth to compare with)")
-            top.text(0.5, 0.5, "no ground truth", ha="center", va="center")
+            self.notes.append(f"errors.png: no error curve ({why})")
+            top.text(0.5, 0.5, why, ha="center", va="center")
             top.set_axis_off()
         else:
             errors = np.linalg.norm(aligned.positions - ref.positions, axis=1)
@@ -176,11 +176,11 @@ class PlotWriter:
         return fig
 
 
-def _aligned(est: Trajectory | None, ref: Trajectory | None) -> Trajectory | None:
-    """``est`` Sim(3)-aligned onto ``ref``; None without a reference or where it fails."""
+def _aligned(est: Trajectory | None, ref: Trajectory | None) -> tuple[Trajectory | None, str]:
+    """``est`` Sim(3)-aligned onto ``ref``, or None and why it cannot be."""
     if est is None or ref is None:
-        return None
+        return None, "no ground truth to compare with"
     try:
-        return align_trajectory(est, ref, "sim3")
+        return align_trajectory(est, ref, "sim3"), ""
     except (ValueError, np.linalg.LinAlgError):
-        return None
+        return None, "the estimate does not move enough to align it with the ground truth"
