@@ -481,6 +481,8 @@ def targets(results: dict) -> list[str]:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    from vo_front import cli
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=300, help="measured frames per method")
     p.add_argument("--warmup", type=int, default=10, help="frames before measuring")
@@ -526,15 +528,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="JSON overrides of the learned tracker config (tracker.transformer), e.g. "
         '{"compile": true}',
     )
-    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="VOConfig YAML")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a setting, e.g. frontend.anchored=false (repeatable; after the others)",
-    )
+    cli.add_settings_arguments(p)
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     args = p.parse_args(argv)
     try:

@@ -521,6 +521,8 @@ def _sequences(args: argparse.Namespace) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from vo_front import cli
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences", nargs="*", type=Path, help="sequences to run besides --data's")
     p.add_argument("--data", type=Path, default=SHARED, help="folder of real sequences")
@@ -531,15 +533,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profiles", default=None, help=f"rendered profiles (default {PROFILES})")
     p.add_argument("--seed", type=_seeds, default=None, help="rendered seed(s), e.g. 0 or 0,4,5")
     p.add_argument("--max-frames", type=int, default=None, help="cap frames per run")
-    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="VOConfig YAML")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a setting in every run, e.g. frontend.border_band=null (repeatable)",
-    )
+    cli.add_settings_arguments(p)
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_vo")
     p.add_argument("--json", type=Path, default=None, help="JSON output (default --out/vo.json)")

@@ -54,7 +54,14 @@ if TYPE_CHECKING:
     from tracker.base import Tracker
     from vo_front.config import VOConfig
 
-__all__ = ["OUTPUT_FILES", "build_parser", "main", "resolve_config", "run"]
+__all__ = [
+    "OUTPUT_FILES",
+    "add_settings_arguments",
+    "build_parser",
+    "main",
+    "resolve_config",
+    "run",
+]
 
 OUTPUT_FILES = (
     "trajectory.txt",
@@ -159,23 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="keypoint tracker: transformer (the learned tracker, default) or klt "
         "(sets tracker.name)",
     )
-    algo.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="YAML file of settings (VOConfig sections: frontend, tracker, odometry, "
-        "smoother); a run's --out/config.yaml is one",
-    )
-    algo.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one setting, e.g. --set tracker.name=klt --set frontend.border_band=null"
-        " (repeatable; applied last)",
-    )
+    add_settings_arguments(algo)
     algo.add_argument(
         "--device",
         choices=("auto", "cpu", "cuda", "mps"),
@@ -226,6 +217,28 @@ def build_parser() -> argparse.ArgumentParser:
         "--quiet", action="store_true", help="no progress bar or summary (warnings still shown)"
     )
     return p
+
+
+def add_settings_arguments(parser) -> None:
+    """``--config FILE`` and ``--set KEY=VALUE`` (repeatable) as `resolve_config` reads them;
+    the benchmarks take the same two options."""
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML file of settings (VOConfig sections: frontend, tracker, odometry, "
+        "smoother); a run's --out/config.yaml is one",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one setting, e.g. --set tracker.name=klt --set frontend.border_band=null"
+        " (repeatable; applied last)",
+    )
 
 
 def resolve_config(args: argparse.Namespace) -> VOConfig:
