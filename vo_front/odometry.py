@@ -53,7 +53,7 @@ import numpy as np
 
 from geometry import epipolar
 from geometry.smoother import KeyframeSmoother, SmootherConfig, make_smoother
-from geometry.so3 import se3_inverse
+from geometry.so3 import rotation_angle, se3_inverse
 from geometry.window_ba import WindowBundleAdjuster
 from vo_front.odometry_base import (
     MapState,
@@ -61,7 +61,6 @@ from vo_front.odometry_base import (
     OdometryResult,
     View,
     match_ids,
-    rotation_angle_deg,
 )
 from vo_front.odometry_init import Initializer
 
@@ -289,14 +288,16 @@ class Odometry:
             return self._result(kf.pose, inliers, False, "stationary", msg, timings)
         if ok:  # turning in place: the PnP centre stays within a tiny fraction of the depth
             rel_T = se3_inverse(kf.pose) @ pose
-            rotating = rotation_angle_deg(rel_T[:3, :3]) > cfg.rotation_min_deg and np.linalg.norm(
-                rel_T[:3, 3]
-            ) < cfg.rotation_max_baseline * self._median_depth(pose, ids[inliers])
+            turned = np.degrees(rotation_angle(rel_T[:3, :3])) > cfg.rotation_min_deg
+            moved = np.linalg.norm(rel_T[:3, 3])
+            rotating = turned and (
+                moved < cfg.rotation_max_baseline * self._median_depth(pose, ids[inliers])
+            )
         else:
             rotating = (
                 rot is not None
                 and rot_resid < cfg.rotation_parallax_px
-                and rotation_angle_deg(rot.R) > cfg.rotation_min_deg
+                and np.degrees(rotation_angle(rot.R)) > cfg.rotation_min_deg
             )
         if not ok:
             fits = rot is not None and rot_resid < cfg.rotation_fallback_px

@@ -216,15 +216,6 @@ class MapState:
         self.first_view = {}
 
 
-def rotation_angle_deg(R: np.ndarray) -> float:
-    """Rotation angle (deg) of a 3x3 rotation, the arccos of its trace.
-
-    Not :func:`geometry.so3.rotation_angle` (atan2 of sine and cosine): that differs in the
-    last bits, which can flip a decision at a threshold.
-    """
-    return float(np.rad2deg(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
-
-
 def match_ids(ids_a: np.ndarray, ids_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Indices ``ia, ib`` with ``ids_a[ia] == ids_b[ib]``."""
     _, ia, ib = np.intersect1d(ids_a, ids_b, assume_unique=True, return_indices=True)

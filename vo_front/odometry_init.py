@@ -18,13 +18,12 @@ import numpy as np
 
 from geometry import epipolar
 from geometry.smoother import SmootherConfig, bundle_adjust
-from geometry.so3 import se3_inverse
+from geometry.so3 import rotation_angle, se3_inverse
 from vo_front.odometry_base import (
     MapState,
     OdometryConfig,
     View,
     match_ids,
-    rotation_angle_deg,
 )
 
 __all__ = ["FirstMap", "InitStep", "Initializer"]
@@ -147,7 +146,7 @@ class Initializer:
                 state, what = "stationary", "stationary"
             elif (
                 residual < cfg.rotation_parallax_px
-                and rotation_angle_deg(rot.R) > cfg.rotation_min_deg
+                and np.degrees(rotation_angle(rot.R)) > cfg.rotation_min_deg
             ):
                 state, what = "rotation", "rotation only"
             msg = (
@@ -172,7 +171,9 @@ class Initializer:
         sigma_e, sigma_r = self._model_sigmas(rel, n1, n2)
         if not sigma_r > cfg.init_min_model_ratio * sigma_e:
             state = (
-                "rotation" if rotation_angle_deg(rot.R) > cfg.rotation_min_deg else "initializing"
+                "rotation"
+                if np.degrees(rotation_angle(rot.R)) > cfg.rotation_min_deg
+                else "initializing"
             )
             msg = (
                 f"initializing: a rotation explains the tracks (residual sigma {sigma_r:.2f} px"
