@@ -445,3 +445,8 @@ def test_anchored_tracking_guesses_each_tracks_constant_velocity_position():
     for k, img in enumerate(frames):
         chained.process(img, 0.1 * k)
     assert not chained.anchored and chained.tracker.guesses == [None] * 3
+
+
+def test_a_config_of_the_wrong_type_is_a_clear_error():
+    with pytest.raises(VoFrontError, match=r"VOConfig\(frontend=\.\.\.\)"):
+        Frontend(CAM, FrontendConfig(), tracker=KLTTracker(), odometry=RecordingOdometry())

@@ -149,6 +149,11 @@ class Frontend:
         """``tracker`` / ``odometry`` replace the ones built from ``config`` (e.g. to share
         loaded weights between runs)."""
         self.camera = camera
+        if config is not None and not isinstance(config, VOConfig):
+            raise VoFrontError(
+                f"Frontend: config must be a vo_front.config.VOConfig, got "
+                f"{type(config).__name__}; front-end settings go in VOConfig(frontend=...)"
+            )
         self.config = config or VOConfig()
         fc = self.config.frontend
         if tracker is None:
