@@ -281,3 +281,38 @@ def test_preview_cli_writes_png(tmp_path: Path) -> None:
           "--out", str(out)])  # fmt: skip
     image = cv2.imread(str(out))
     assert image is not None and image.shape == (128, 192, 3)
+
+
+# --------------------------------------------------------------------------- cache
+
+
+def test_pair_cache_round_trip_resume_and_errors(tmp_path: Path) -> None:
+    from tracker.data.cache import CachedPairs, write_cache
+
+    cfg = PairConfig(height=64, width=64, num_points=16)
+    out = tmp_path / "cache"
+    write_cache("primitives", "train", cfg, 3, 5, out, shard_size=2, progress=False)
+    shards = sorted(out.glob("shard_*.npz"))
+    assert [p.name for p in shards] == [f"shard_{i:05d}.npz" for i in range(3)]
+    before = shards[1].read_bytes()
+    shards[1].unlink()  # an interrupted run: the missing shard is written again, identically
+    write_cache("primitives", "train", cfg, 3, 5, out, shard_size=2, progress=False)
+    assert shards[1].read_bytes() == before
+
+    cached = CachedPairs(out, cfg, seed=0)
+    assert len(cached) == 5
+    direct = make_pair_dataset("primitives", "train", cfg, seed=3)
+    want = sorted(direct.sample_numpy(i)["points1"].tobytes() for i in range(5))
+    stream = iter(cached)
+    got = sorted(next(stream)["points1"].numpy().tobytes() for _ in range(5))
+    assert got == want  # one epoch = every cached sample once
+
+    with pytest.raises(DataError, match="other settings"):
+        write_cache("primitives", "train", cfg, 4, 5, out, shard_size=2, progress=False)
+    with pytest.raises(DataError, match="height"):
+        CachedPairs(out, PairConfig(height=96, width=64, num_points=16), seed=0)
+    shards[2].unlink()
+    with pytest.raises(DataError, match="1 shards missing"):
+        CachedPairs(out, cfg, seed=0)
+    with pytest.raises(DataError, match="not a pair cache"):
+        CachedPairs(tmp_path, cfg, seed=0)

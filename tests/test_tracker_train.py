@@ -3,12 +3,22 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 from torch.utils.data import IterableDataset
 
 from tracker.checkpoint import load_checkpoint
 from tracker.learned import LearnedTracker
-from tracker.train import TrainConfig, export, lr_factor, main, stage_plan, train
+from tracker.train import (
+    PRESETS,
+    TrainConfig,
+    export,
+    lr_factor,
+    main,
+    stage_plan,
+    stage_sources,
+    train,
+)
 
 
 class ShiftPairs(IterableDataset):
@@ -62,9 +72,13 @@ def small_config(**kw):
 
 def test_stage_plan_and_schedule():
     plan = stage_plan(TrainConfig(stage="all", steps=100))
-    assert [s for s, _ in plan] == ["primitives", "occlusion", "homography", "fine"]
+    assert [s for s, _ in plan] == ["primitives", "occlusion", "homography", "video", "fine"]
     assert sum(n for _, n in plan) == 100
     assert stage_plan(TrainConfig(stage="fine", steps=7)) == [("fine", 7)]
+    # a comma list runs in curriculum order, the steps split by the stages' shares
+    assert stage_plan(TrainConfig(stage="fine,video", steps=90)) == [("video", 70), ("fine", 20)]
+    with pytest.raises(ValueError, match="unknown stage"):
+        stage_plan(TrainConfig(stage="video,finer"))
     assert lr_factor(0, 100, 10) < lr_factor(9, 100, 10) == 1.0
     assert abs(lr_factor(100, 100, 10) - 0.1) < 1e-9
 
@@ -82,11 +96,11 @@ def test_train_resume_export(tmp_path):
 
     blob = load_checkpoint(tmp_path / "run" / "last.pt")
     assert blob["train"]["global_step"] == 10
-    # resume after stage 2 (occlusion) with a longer plan: homography + fine run again
+    # resume after stage 2 (occlusion) with a longer plan: homography, video, fine run again
     mid = tmp_path / "run" / "stage_1_occlusion.pt"
     assert load_checkpoint(mid)["train"]["global_step"] == 2
     train(small_config(steps=12), tmp_path / "run", resume=str(mid), dataset_fn=stand_in)
-    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + 7 + 3
+    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + 5 + 4 + 1
 
     # a new schedule from finished weights (--init-from)
     train(
@@ -112,3 +126,63 @@ def test_export_init_cli(tmp_path, capsys):
     blob = load_checkpoint(tmp_path / "init.pt")
     assert blob["config"]["use_fine"] is False
     assert blob["meta"]["source_checkpoint"].startswith("identity")
+
+
+def test_video_stage_mixes_homography_and_rendered_pairs(tmp_path):
+    made = []
+
+    def recording(kind, split, cfg, include_occluded, seed, num_samples=None):
+        made.append((kind, split))
+        return stand_in(kind, split, cfg, include_occluded, seed, num_samples)
+
+    cfg = small_config(stage="video", steps=2, batch=4, video_share=0.25)
+    assert stage_sources("video", cfg) == [("homography", True, 3), ("rendered", True, 1)]
+    assert stage_sources("homography", cfg) == [("homography", True, 4)]
+    metrics = train(cfg, tmp_path / "run", dataset_fn=recording)
+    assert ("homography", "train") in made and ("rendered", "train") in made
+    assert ("rendered", "val") in made  # validated on rendered video as well
+    assert {"ocl_precision", "video_ocl_precision", "video_coarse_acc6"} <= set(metrics)
+    assert metrics["steps_per_s"] > 0
+
+
+def test_backbone_blocks_fine_tune_and_export(tmp_path):
+    from tracker.learned import load_tracker_modules, shipped_weights
+
+    cfg = small_config(stage="video", steps=3, backbone_blocks=("fusion",), backbone_lr=10.0)
+    train(cfg, tmp_path / "run", dataset_fn=stand_in)
+    blob = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert blob["backbone"] is not None
+    original, _, _ = load_tracker_modules(shipped_weights())
+    tuned = blob["backbone"]
+    assert not torch.equal(
+        tuned["fusion.0.conv.weight"], original.state_dict()["fusion.0.conv.weight"]
+    )
+    assert torch.equal(tuned["block1.0.conv.weight"], original.state_dict()["block1.0.conv.weight"])
+    out = export(str(tmp_path / "run" / "last.pt"), tmp_path / "ship.pt", None, "auto")
+    shipped = load_checkpoint(out)["backbone"]["fusion.0.conv.weight"]
+    assert torch.equal(shipped, tuned["fusion.0.conv.weight"].half())
+    with pytest.raises(ValueError, match="block9"):
+        train(small_config(backbone_blocks=("block9",)), tmp_path / "bad", dataset_fn=stand_in)
+
+
+def test_gpu_preset_refuses_without_cuda(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit) as exc:
+        main(["--preset", "gpu", "--out", str(tmp_path / "gpu")])
+    assert exc.value.code == 2
+    out = capsys.readouterr().out.strip()
+    assert "CUDA" in out and len(out.splitlines()) == 1
+    assert not (tmp_path / "gpu").exists()
+
+
+def test_gpu_preset_recipe_runs_tiny_on_cpu(tmp_path):
+    """The preset's own recipe (bf16, workers, video + fine), only shrunk to CPU size."""
+    recipe = dict(PRESETS["gpu"].config)
+    assert recipe["bf16"] and recipe["workers"] > 0 and PRESETS["gpu"].needs_cuda
+    tiny = dict(steps=4, batch=4, workers=2, height=64, width=64, points=16, val_pairs=2)
+    tiny.update(
+        val_every=2, val_size=(64, 64), model={"d_model": 32, "num_heads": 2, "num_layers": 1}
+    )
+    metrics = train(TrainConfig(**{**recipe, **tiny}), tmp_path / "run", dataset_fn=stand_in)
+    assert np.isfinite(metrics["coarse_acc6"]) and metrics["stage"] == "fine"
+    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 4

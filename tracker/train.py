@@ -5,12 +5,18 @@
     python -m tracker.train export --init --out tracker/weights/tracker.pt   # untrained model
     python -m tracker.train eval tracker/weights/tracker.pt --pairs 96        # val metrics
 
-Curriculum (the paper's; ``all`` runs the four stages in order, split by STAGE_SHARES):
+    python -m tracker.train --preset gpu --out runs/gpu      # one H100, ~8 minutes
+
+Curriculum (the paper's, then video; ``all`` runs the stages in order, split by STAGE_SHARES):
   primitives  synthetic primitives pairs, visible points only: soft-target CE + position loss
   occlusion   primitives with occluded points labelled OCL, their loss weight ramped 0 -> 1
   homography  real photos (coco_train + bsds_train) warped by random homographies, jitter
-  fine        the fine module alone (coarse frozen), L1 on the sub-pixel position
-The XFeat backbone stays frozen (features under no_grad). Validation on bsds_val pairs.
+  video       homography pairs mixed with rendered video pairs 1..max_gap frames apart,
+              whose OCL labels come from the depth test (true occlusion, not only the border)
+  fine        the fine module alone (coarse frozen), L1 on the sub-pixel position, video mix
+The XFeat backbone is frozen unless ``backbone_blocks`` names blocks to fine-tune (at
+``backbone_lr`` times the rate, with its reliability map held to the original's, which
+re-detection uses). Validation on bsds_val homography pairs and rendered val video.
 Under ``torchrun`` (WORLD_SIZE set) the same command trains with DDP; rank 0 logs and saves.
 """
 
@@ -24,7 +30,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -35,8 +41,8 @@ from tracker.backbone import XFeatBackbone
 from tracker.checkpoint import load_checkpoint, load_state, save_checkpoint
 from tracker.model import TransformerTracker
 
-STAGES = ("primitives", "occlusion", "homography", "fine")
-STAGE_SHARES = {"primitives": 0.1, "occlusion": 0.1, "homography": 0.55, "fine": 0.25}
+STAGES = ("primitives", "occlusion", "homography", "video", "fine")
+STAGE_SHARES = {"primitives": 0.1, "occlusion": 0.1, "homography": 0.35, "video": 0.35, "fine": 0.1}
 
 
 @dataclass
@@ -55,14 +61,64 @@ class TrainConfig:
     points: int = 256
     pos_weight: float = 0.1  # coarse position loss (smooth L1, cell units)
     ocl_weight: float = 1.0  # final weight of the OCL cross-entropy
-    val_pairs: int = 48
+    max_gap: int | None = None  # rendered pairs: frames apart at most (None: PairConfig's)
+    video_share: float = 0.5  # share of each video / fine batch taken from rendered video
+    rendered_cache: str | None = None  # folder of `python -m tracker.data cache`; None: render
+    backbone_blocks: tuple[str, ...] = ()  # backbone modules to fine-tune, e.g. block5 fusion
+    backbone_lr: float = 0.1  # their learning rate, as a factor of ``lr``
+    reliability_weight: float = 1.0  # L1 of the reliability map to the original backbone's
+    val_pairs: int = 48  # per validation set (homography, rendered video)
+    val_size: tuple[int, int] = (256, 256)  # (H, W) of the validation pairs
     val_every: int = 200
     save_minutes: float = 3.0
+    max_minutes: float | None = None  # wall-clock budget: save last.pt and stop when spent
     seed: int = 0
     threads: int = 1  # torch threads per process (more contend on a small shared CPU)
     workers: int = 0  # DataLoader workers (pair generation is cheap next to a training step)
     bf16: bool = False
     model: dict = field(default_factory=dict)  # TransformerTracker config overrides
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named recipe: TrainConfig values, and where it runs and starts from."""
+
+    config: dict  # TrainConfig fields (command-line options override them)
+    needs_cuda: bool = False  # refuse to start (exit 2) without a CUDA GPU
+    init_from_shipped: bool = False  # start from the shipped weights unless --init-from
+
+
+PRESETS = {
+    # the 2-core CPU: reduced resolution, rendered pairs from a cache written beforehand
+    "cpu": Preset(
+        {
+            "stage": "video,fine",
+            "steps": 10000,
+            "height": 192,
+            "width": 192,
+            "rendered_cache": "runs/cache/rendered_192",
+            "val_every": 500,
+            "max_minutes": 150.0,
+        },
+        init_from_shipped=True,
+    ),
+    # one H100 in ~8 minutes: bf16, big batches, pairs rendered by data-loader workers
+    "gpu": Preset(
+        {
+            "stage": "video,fine",
+            "steps": 1500,
+            "batch": 64,
+            "lr": 4e-4,
+            "workers": 14,
+            "threads": 2,
+            "bf16": True,
+            "save_minutes": 1.0,
+            "max_minutes": 7.5,
+        },
+        needs_cuda=True,
+        init_from_shipped=True,
+    ),
+}
 
 
 # --------------------------------------------------------------------------- losses
@@ -146,6 +202,7 @@ def make_dataset(
 ):
     """The pair stream of one stage (tracker.data); tests replace this function."""
     from tracker.data import PairConfig, make_pair_dataset
+    from tracker.data.cache import CachedPairs
 
     pc = PairConfig(
         height=cfg.height,
@@ -153,31 +210,54 @@ def make_dataset(
         num_points=cfg.points,
         include_occluded=include_occluded,
         num_samples=num_samples,
+        **({"max_gap": cfg.max_gap} if cfg.max_gap else {}),
     )
+    if kind == "rendered" and split == "train" and cfg.rendered_cache:
+        return CachedPairs(cfg.rendered_cache, pc, seed=seed)
     return make_pair_dataset(kind, split, pc, seed=seed)
 
 
-def stage_data(stage: str) -> tuple[str, bool]:
-    """(pair kind, with occluded points) of a stage."""
-    return {
+def stage_sources(stage: str, cfg: TrainConfig) -> list[tuple[str, bool, int]]:
+    """(pair kind, with occluded points, samples per batch) of each data source of a stage."""
+    if stage in ("video", "fine"):
+        video = min(cfg.batch, max(0, round(cfg.batch * cfg.video_share)))
+        mix = [("homography", True, cfg.batch - video), ("rendered", True, video)]
+        return [m for m in mix if m[2] > 0]
+    kind, occluded = {
         "primitives": ("primitives", False),
         "occlusion": ("primitives", True),
         "homography": ("homography", True),
-        "fine": ("homography", True),
     }[stage]
+    return [(kind, occluded, cfg.batch)]
 
 
-def batches(dataset, batch: int, workers: int) -> Iterator[dict[str, torch.Tensor]]:
-    loader = torch.utils.data.DataLoader(
-        dataset, batch_size=batch, num_workers=workers, persistent_workers=workers > 0
-    )
+def batches(datasets: list, sizes: list[int], workers: int) -> Iterator[dict[str, torch.Tensor]]:
+    """Endless batches; with several sources each batch concatenates ``sizes[i]`` of each."""
+    share = max(1, workers // len(datasets)) if workers else 0
+    loaders = [
+        torch.utils.data.DataLoader(
+            ds, batch_size=n, num_workers=share, persistent_workers=share > 0
+        )
+        for ds, n in zip(datasets, sizes, strict=True)
+    ]
+
+    def endless(loader):
+        while True:
+            yield from loader
+
+    streams = [endless(loader) for loader in loaders]
     while True:
-        yield from loader
+        parts = [next(s) for s in streams]
+        yield {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
-@torch.no_grad()
-def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor):
-    out = backbone(images, with_fine=True)
+def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor, reliability: bool = False):
+    """1/8 descriptors and 1/4 fine maps; gradients flow only into trainable blocks."""
+    trainable = any(p.requires_grad for p in backbone.parameters())
+    with torch.set_grad_enabled(trainable and torch.is_grad_enabled()):
+        out = backbone(images, with_fine=True)
+    if reliability:
+        return out.feats, out.fine, out.reliability
     return out.feats, out.fine
 
 
@@ -197,7 +277,8 @@ def validate(
     A visible point counts as correct when it is not rejected as OCL and lies within the
     radius; accuracy = correct / visible points. ``prec6`` = correct / points predicted
     visible (the benchmark's accuracy); ``ocl_recall`` = occluded points rejected (OCL,
-    or 3x3 mass below ``min_confidence`` when given, as `LearnedTracker` does).
+    or 3x3 mass below ``min_confidence`` when given, as `LearnedTracker` does);
+    ``ocl_precision`` = rejected points that are truly occluded or out of view.
     """
     model.eval()
     sums: dict[str, float] = {}
@@ -232,18 +313,29 @@ def validate(
         res[f"{name}_mean_err6"] = sums[f"{name}_err_sum"] / max(sums[f"{name}_n6"], 1.0)
     res["ocl_recall"] = sums["ocl_hit"] / nocc
     res["ocl_false_rate"] = sums["ocl_false"] / nvis
+    res["ocl_precision"] = sums["ocl_hit"] / max(sums["ocl_hit"] + sums["ocl_false"], 1.0)
     return res
 
 
+#: The validation sets: metric-name prefix -> pair kind (val split, fixed seed).
+VAL_SETS = {"": "homography", "video_": "rendered"}
+
+
+@torch.no_grad()
 def build_val(backbone: XFeatBackbone, cfg: TrainConfig, kind: str = "homography") -> list[dict]:
-    """Fixed val pairs (bsds_val) with backbone maps computed once."""
-    ds = make_dataset(kind, "val", cfg, True, seed=12345, num_samples=cfg.val_pairs)
+    """Fixed val pairs (bsds_val photos, or rendered val rooms) with backbone maps."""
+    size = replace(cfg, height=cfg.val_size[0], width=cfg.val_size[1])
+    ds = make_dataset(kind, "val", size, True, seed=12345, num_samples=cfg.val_pairs)
+    device = next(backbone.parameters()).device
     items = []
     for batch in torch.utils.data.DataLoader(ds, batch_size=8, num_workers=0):
+        batch = {k: v.to(device) for k, v in batch.items()}
         f1, fi1 = backbone_maps(backbone, batch["image1"])
         f2, fi2 = backbone_maps(backbone, batch["image2"])
         items.append(
             {
+                "image1": batch["image1"],
+                "image2": batch["image2"],
                 "feats1": f1,
                 "fine1": fi1,
                 "feats2": f2,
@@ -299,11 +391,25 @@ def param_groups(model: nn.Module, params: list[nn.Parameter], lr: float) -> lis
     return [{"params": rest, "lr": lr, "base_lr": lr}, *groups]
 
 
+def stage_names(stage: str) -> list[str]:
+    """The stages of ``--stage``: one name, a comma list (in curriculum order) or ``all``."""
+    names = list(STAGES) if stage == "all" else [n.strip() for n in stage.split(",")]
+    bad = [n for n in names if n not in STAGES]
+    if bad or not names:
+        raise ValueError(f"unknown stage {bad or stage!r}; use all, or of {list(STAGES)}")
+    return [n for n in STAGES if n in names]
+
+
 def stage_plan(cfg: TrainConfig) -> list[tuple[str, int]]:
-    if cfg.stage == "all":
-        plan = [(s, int(round(cfg.steps * STAGE_SHARES[s]))) for s in STAGES]
-        return [(s, n) for s, n in plan if n > 0]
-    return [(cfg.stage, cfg.steps)]
+    """(stage, steps): the steps split by STAGE_SHARES over the stages of ``cfg.stage``."""
+    names = stage_names(cfg.stage)
+    total = sum(STAGE_SHARES[n] for n in names)
+    ends, acc = [], 0.0
+    for n in names:  # cumulative rounding: the stages' steps add up to cfg.steps
+        acc += STAGE_SHARES[n] / total
+        ends.append(int(round(cfg.steps * acc)))
+    plan = [(n, e - b) for n, e, b in zip(names, ends, [0, *ends[:-1]], strict=True)]
+    return [(n, k) for n, k in plan if k > 0]
 
 
 class Logger:
@@ -339,12 +445,44 @@ class Logger:
 
 
 def load_backbone(path: str | None) -> XFeatBackbone:
+    """The backbone of a checkpoint that holds one (None: the shipped weights)."""
     from tracker.learned import shipped_weights
 
     path = path or str(shipped_weights())
     backbone = XFeatBackbone()
     load_state(backbone, load_checkpoint(path).get("backbone"), path, "backbone")
     return backbone.eval()
+
+
+def backbone_source(*paths: str | None) -> str | None:
+    """The first of ``paths`` that holds backbone weights (None: the shipped weights)."""
+    for path in paths:
+        if path and load_checkpoint(path).get("backbone") is not None:
+            return path
+    return None
+
+
+def set_backbone_trainable(backbone: XFeatBackbone, blocks) -> list[nn.Parameter]:
+    """Freeze the backbone but for the named child modules; returns their parameters."""
+    names = dict(backbone.named_children())
+    bad = [b for b in blocks if b not in names]
+    if bad:
+        raise ValueError(f"backbone_blocks {bad}: the backbone's blocks are {list(names)}")
+    for p in backbone.parameters():
+        p.requires_grad_(False)
+    params = [p for b in blocks for p in names[b].parameters()]
+    for p in params:
+        p.requires_grad_(True)
+    return params
+
+
+@torch.no_grad()
+def refresh_val(backbone: XFeatBackbone, val: dict[str, list[dict]]) -> None:
+    """Recompute the val sets' backbone maps (after the backbone has been trained)."""
+    for items in val.values():
+        for item in items:
+            item["feats1"], item["fine1"] = backbone_maps(backbone, item["image1"])
+            item["feats2"], item["fine2"] = backbone_maps(backbone, item["image2"])
 
 
 def train(
@@ -380,7 +518,15 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     log = Logger(out, main)
 
-    backbone = load_backbone(backbone_path).to(device)
+    plan = stage_plan(cfg)
+    backbone = load_backbone(backbone_path or backbone_source(resume, init_from)).to(device)
+    tune_backbone = bool(cfg.backbone_blocks)
+    teacher = None
+    if tune_backbone and cfg.reliability_weight > 0:
+        # the backbone the run started from (a resumed run's own backbone has moved)
+        teacher = load_backbone(backbone_path or backbone_source(init_from)).to(device)
+        teacher.requires_grad_(False)
+    set_backbone_trainable(backbone, ())
     model = TransformerTracker(cfg.model).to(device)
     start_stage, start_step, global_step, best = 0, 0, 0, -1.0
     opt_state = None
@@ -396,12 +542,14 @@ def train(
         opt_state = blob.get("optimizer")
     if main:
         (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
-    val = build_val(backbone, cfg) if main and cfg.val_pairs > 0 else []
+    val = {}
+    if main and cfg.val_pairs > 0:
+        val = {prefix: build_val(backbone, cfg, kind) for prefix, kind in VAL_SETS.items()}
 
-    plan = stage_plan(cfg)
     metrics: dict = {}
     last_save = time.monotonic()
     t_start = time.monotonic()
+    steps_done = 0
 
     def save(name: str, stage_index: int, stage_step: int, optimizer) -> None:
         if not main:
@@ -418,7 +566,7 @@ def train(
         }
         save_checkpoint(
             out / name,
-            backbone=None,
+            backbone=backbone if tune_backbone else None,
             model=model,
             config={"model": model.conf, "train": asdict(cfg)},
             meta={"metrics": metrics, "global_step": global_step},
@@ -429,10 +577,17 @@ def train(
         nonlocal metrics, best
         if not val:
             return
-        metrics = validate(model, val)
-        metrics.update(step=global_step, stage=stage, minutes=(time.monotonic() - t_start) / 60)
+        if tune_backbone:
+            refresh_val(backbone, val)
+        metrics, score = {}, 0.0
+        for prefix, items in val.items():
+            m = validate(model, items)
+            score += m["coarse_acc6"] + m["ocl_recall"] * 0.1
+            metrics.update({prefix + k: v for k, v in m.items()})
+        minutes = (time.monotonic() - t_start) / 60
+        rate = steps_done / max(minutes * 60, 1e-9)
+        metrics.update(step=global_step, stage=stage, minutes=minutes, steps_per_s=rate)
         log.val(metrics)
-        score = metrics["coarse_acc6"] + metrics["ocl_recall"] * 0.1
         if stage != "fine" and score > best:
             best = score
             save("best_coarse.pt", si, step, None)
@@ -448,9 +603,12 @@ def train(
             continue
         params = set_trainable(model, stage)
         lr = cfg.fine_lr if stage == "fine" else cfg.lr
-        optimizer = torch.optim.AdamW(
-            param_groups(model, params, lr), weight_decay=cfg.weight_decay
-        )
+        groups = param_groups(model, params, lr)
+        tuned = set_backbone_trainable(backbone, cfg.backbone_blocks if stage != "fine" else ())
+        if tuned:
+            blr = lr * cfg.backbone_lr
+            groups.append({"params": tuned, "lr": blr, "base_lr": blr})
+        optimizer = torch.optim.AdamW(groups, weight_decay=cfg.weight_decay)
         first = start_step if si == start_stage else 0
         if si == start_stage and opt_state is not None and first > 0:
             optimizer.load_state_dict(opt_state)
@@ -459,11 +617,14 @@ def train(
             net = nn.parallel.DistributedDataParallel(
                 model, device_ids=[device.index] if device.type == "cuda" else None
             )
-        kind, occluded = stage_data(stage)
-        ds = make_dataset(kind, "train", cfg, occluded, seed=cfg.seed + 7919 * si)
-        if hasattr(ds, "set_epoch"):
-            ds.set_epoch(first)  # a resumed run draws fresh pairs
-        stream = batches(ds, cfg.batch, cfg.workers)
+        sources = stage_sources(stage, cfg)
+        datasets = []
+        for k, (kind, occluded, _) in enumerate(sources):
+            ds = make_dataset(kind, "train", cfg, occluded, seed=cfg.seed + 7919 * si + 31 * k)
+            if hasattr(ds, "set_epoch"):
+                ds.set_epoch(first)  # a resumed run draws fresh pairs
+            datasets.append(ds)
+        stream = batches(datasets, [n for *_, n in sources], cfg.workers)
         model.train()
         bar = tqdm(
             range(first, n_steps),
@@ -475,16 +636,16 @@ def train(
             file=sys.stderr,
         )
         for step in bar:
+            t0 = time.monotonic()
             batch = next(stream)
             for g in optimizer.param_groups:
                 g["lr"] = g["base_lr"] * lr_factor(step, n_steps, min(cfg.warmup, n_steps // 5 + 1))
             img1, img2 = batch["image1"].to(device), batch["image2"].to(device)
             p1, p2 = batch["points1"].to(device), batch["points2"].to(device)
             visible = batch["visible"].to(device)
-            f1, fi1 = backbone_maps(backbone, img1)
-            f2, fi2 = backbone_maps(backbone, img2)
+            f1, fi1, r1 = backbone_maps(backbone, img1, reliability=True)
+            f2, fi2, r2 = backbone_maps(backbone, img2, reliability=True)
             h, w = f2.shape[-2:]
-            t0 = time.monotonic()
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 if stage == "fine":  # through net's forward, so DDP syncs the gradients
                     out_c = net(f1, p1, f2, fi1, fi2, coarse_frozen=True)
@@ -503,11 +664,19 @@ def train(
                         k: (v.float() if v.is_floating_point() else v) for k, v in out_c.items()
                     }
                     losses = coarse_losses(out_c, p2, visible, h, w, ocl_w, cfg.pos_weight)
+            if tuned and teacher is not None:
+                with torch.no_grad():
+                    t1 = teacher(img1, with_fine=False).reliability
+                    t2 = teacher(img2, with_fine=False).reliability
+                rel = 0.5 * ((r1 - t1).abs().mean() + (r2 - t2).abs().mean())
+                losses["loss"] = losses["loss"] + cfg.reliability_weight * rel
+                losses["reliability"] = rel.detach()
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            torch.nn.utils.clip_grad_norm_(params + tuned, 1.0)
             optimizer.step()
             global_step += 1
+            steps_done += 1
             row = {
                 "step": global_step,
                 "stage": stage,
@@ -525,6 +694,11 @@ def train(
             if time.monotonic() - last_save > cfg.save_minutes * 60:
                 save("last.pt", si, step + 1, optimizer)
                 last_save = time.monotonic()
+            if cfg.max_minutes and time.monotonic() - t_start > cfg.max_minutes * 60:
+                save("last.pt", si, step + 1, optimizer)
+                if main:
+                    print(f"time limit of {cfg.max_minutes} min reached: {out / 'last.pt'}")
+                return metrics
         bar.close()
         run_val(stage)
         save(f"stage_{si}_{stage}.pt", si + 1, 0, None)
@@ -547,7 +721,7 @@ def export(
     model_conf: dict | None = None,
 ) -> Path:
     """Write the shipped fp16 checkpoint (backbone + model + config)."""
-    backbone = load_backbone(backbone_path)
+    backbone = load_backbone(backbone_path or backbone_source(ckpt))
     meta: dict = {}
     if ckpt:
         blob = load_checkpoint(ckpt)
@@ -575,9 +749,16 @@ def export(
 
 
 def evaluate(
-    ckpt: str, pairs: int, size: tuple[int, int], points: int, thresholds, ocl_thresholds=(None,)
+    ckpt: str,
+    pairs: int,
+    size: tuple[int, int],
+    points: int,
+    thresholds,
+    ocl_thresholds=(None,),
+    kind: str = "homography",
+    max_gap: int | None = None,
 ) -> list:
-    """Validation metrics of a training or shipped checkpoint on bsds_val pairs."""
+    """Validation metrics of a checkpoint on bsds_val homography or rendered val pairs."""
     from tracker.learned import load_tracker_modules
 
     blob = load_checkpoint(ckpt)
@@ -587,8 +768,8 @@ def evaluate(
         backbone = load_backbone(None)
         model = TransformerTracker(blob["config"].get("model", {}))
         load_state(model, blob["model"], ckpt, "model")
-    cfg = TrainConfig(height=size[0], width=size[1], points=points, val_pairs=pairs)
-    val = build_val(backbone, cfg)
+    cfg = TrainConfig(points=points, val_pairs=pairs, val_size=tuple(size), max_gap=max_gap)
+    val = build_val(backbone, cfg, kind)
     rows = []
     with torch.no_grad():
         for t in thresholds:
@@ -614,10 +795,14 @@ def main(argv: list[str] | None = None) -> None:
             default=None,
             help="p(OCL) cut-offs to try besides the argmax rule",
         )
+        p.add_argument("--kind", choices=("homography", "rendered"), default="homography")
+        p.add_argument("--max-gap", type=int, default=None, help="rendered: frames apart")
         p.add_argument("--json", type=Path, default=None)
         a = p.parse_args(argv[1:])
         ocl = [None, *(a.ocl_thresholds or [])]
-        rows = evaluate(a.ckpt, a.pairs, tuple(a.size), a.points, a.thresholds, ocl)
+        rows = evaluate(
+            a.ckpt, a.pairs, tuple(a.size), a.points, a.thresholds, ocl, a.kind, a.max_gap
+        )
         for r in rows:
             print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}))
         if a.json:
@@ -637,43 +822,72 @@ def main(argv: list[str] | None = None) -> None:
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
         return
     p = argparse.ArgumentParser(prog="python -m tracker.train", description=__doc__.split("\n")[0])
-    p.add_argument("--stage", choices=(*STAGES, "all"), default="all")
-    p.add_argument("--steps", type=int, default=TrainConfig.steps)
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="a recipe's defaults")
+    p.add_argument("--stage", default=None, help="all, a stage, or a comma list of stages")
+    p.add_argument("--steps", type=int, default=None)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--resume", default=None, help="continue a run where its checkpoint stopped")
     p.add_argument("--init-from", default=None, help="start a new schedule from these weights")
-    p.add_argument("--batch", type=int, default=TrainConfig.batch)
-    p.add_argument("--lr", type=float, default=TrainConfig.lr)
-    p.add_argument("--threads", type=int, default=TrainConfig.threads)
-    p.add_argument("--workers", type=int, default=TrainConfig.workers)
-    p.add_argument("--size", type=int, nargs=2, default=(256, 256), metavar=("H", "W"))
-    p.add_argument("--points", type=int, default=TrainConfig.points)
-    p.add_argument("--val-every", type=int, default=TrainConfig.val_every)
-    p.add_argument("--val-pairs", type=int, default=TrainConfig.val_pairs)
-    p.add_argument("--save-minutes", type=float, default=TrainConfig.save_minutes)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--bf16", action="store_true")
+    p.add_argument("--batch", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--size", type=int, nargs=2, default=None, metavar=("H", "W"))
+    p.add_argument("--points", type=int, default=None)
+    p.add_argument("--max-gap", type=int, default=None, help="rendered pairs: frames apart")
+    p.add_argument("--video-share", type=float, default=None, help="rendered share of a batch")
+    p.add_argument("--rendered-cache", default=None, help="folder from `tracker.data cache`")
+    p.add_argument("--backbone-blocks", default=None, help="e.g. block5,fusion; none: frozen")
+    p.add_argument("--backbone-lr", type=float, default=None, help="factor of --lr")
+    p.add_argument("--val-every", type=int, default=None)
+    p.add_argument("--val-pairs", type=int, default=None)
+    p.add_argument("--save-minutes", type=float, default=None)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (resumable) after")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--bf16", action="store_true", default=None)
     p.add_argument("--backbone", default=None, help="checkpoint holding backbone weights")
-    p.add_argument("--model", type=json.loads, default={}, help='JSON, e.g. {"num_layers": 2}')
+    p.add_argument("--model", type=json.loads, default=None, help='JSON, e.g. {"num_layers": 2}')
     a = p.parse_args(argv)
-    cfg = TrainConfig(
-        stage=a.stage,
-        steps=a.steps,
-        batch=a.batch,
-        lr=a.lr,
-        threads=a.threads,
-        workers=a.workers,
-        height=a.size[0],
-        width=a.size[1],
-        points=a.points,
-        val_every=a.val_every,
-        val_pairs=a.val_pairs,
-        save_minutes=a.save_minutes,
-        seed=a.seed,
-        bf16=a.bf16,
-        model=a.model,
-    )
-    metrics = train(cfg, a.out, a.resume, a.backbone, init_from=a.init_from)
+    given = {
+        "stage": a.stage,
+        "steps": a.steps,
+        "batch": a.batch,
+        "lr": a.lr,
+        "threads": a.threads,
+        "workers": a.workers,
+        "height": a.size[0] if a.size else None,
+        "width": a.size[1] if a.size else None,
+        "points": a.points,
+        "max_gap": a.max_gap,
+        "video_share": a.video_share,
+        "rendered_cache": a.rendered_cache,
+        "backbone_blocks": None
+        if a.backbone_blocks is None
+        else tuple(b for b in a.backbone_blocks.split(",") if b not in ("", "none")),
+        "backbone_lr": a.backbone_lr,
+        "val_every": a.val_every,
+        "val_pairs": a.val_pairs,
+        "save_minutes": a.save_minutes,
+        "max_minutes": a.max_minutes,
+        "seed": a.seed,
+        "bf16": a.bf16,
+        "model": a.model,
+    }
+    preset = PRESETS.get(a.preset, Preset({}))
+    cfg = TrainConfig(**{**preset.config, **{k: v for k, v in given.items() if v is not None}})
+    if preset.needs_cuda and not torch.cuda.is_available():
+        print(f"error: --preset {a.preset} needs a CUDA GPU and this machine has none.")
+        sys.exit(2)
+    init_from = a.init_from
+    if init_from is None and preset.init_from_shipped and not a.resume:
+        from tracker.learned import shipped_weights
+
+        init_from = str(shipped_weights())
+    try:
+        stage_plan(cfg)
+        metrics = train(cfg, a.out, a.resume, a.backbone, init_from=init_from)
+    except ValueError as exc:
+        p.error(str(exc))
     print(json.dumps(metrics, indent=2))
 
 

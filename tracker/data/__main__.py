@@ -1,18 +1,23 @@
-"""Preview training pairs: ``python -m tracker.data --kind primitives --out pairs.png``.
+"""Preview training pairs, or write a pair cache.
 
-Each row is one pair (image 1 | image 2); queries are drawn green where visible in image 2
-(with their true position there), red where occluded or outside. Prints per-kind stats.
+    python -m tracker.data --kind primitives --out pairs.png
+    python -m tracker.data cache --kind rendered --count 6000 --size 192 192 --out runs/cache/r
+
+In the preview each row is one pair (image 1 | image 2); queries are drawn green where
+visible in image 2 (with their true position there), red where occluded or outside.
+Prints per-kind stats.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import cv2
 import numpy as np
 
-from tracker.data import KINDS, PairConfig, make_pair_dataset
+from tracker.data import KINDS, DataError, PairConfig, make_pair_dataset
 
 
 def draw_pair(sample: dict) -> np.ndarray:
@@ -27,7 +32,37 @@ def draw_pair(sample: dict) -> np.ndarray:
     return np.hstack([a, b])
 
 
+def cache_main(argv: list[str]) -> None:
+    from tracker.data.cache import write_cache
+
+    ap = argparse.ArgumentParser(prog="python -m tracker.data cache")
+    ap.add_argument("--kind", default="rendered", choices=KINDS)
+    ap.add_argument("--split", default="train", choices=("train", "val"))
+    ap.add_argument("--count", type=int, required=True, help="samples to cache")
+    ap.add_argument("--size", type=int, nargs=2, default=(192, 192), metavar=("H", "W"))
+    ap.add_argument("--points", type=int, default=256)
+    ap.add_argument("--max-gap", type=int, default=PairConfig.max_gap, help="rendered: frames")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=1, help="processes writing shards")
+    ap.add_argument("--out", required=True, help="cache folder (completed if it exists)")
+    args = ap.parse_args(argv)
+    cfg = PairConfig(
+        height=args.size[0], width=args.size[1], num_points=args.points, max_gap=args.max_gap
+    )
+    cfg.validate()
+    t0 = time.perf_counter()
+    out = write_cache(args.kind, args.split, cfg, args.seed, args.count, args.out, jobs=args.jobs)
+    print(f"cache {out} complete ({time.perf_counter() - t0:.0f} s)")
+
+
 def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "cache":
+        try:
+            cache_main(argv[1:])
+        except DataError as exc:
+            raise SystemExit(f"error: {exc}") from None
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kind", default="homography", choices=KINDS)
     ap.add_argument("--split", default="train", choices=("train", "val"))

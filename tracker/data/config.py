@@ -35,6 +35,7 @@ class PairConfig:
     occluder_probability: float = 0.7  # chance of pasting a patch of another photo on image 2
     occluder_area: tuple[float, float] = (0.05, 0.25)  # its area, fraction of the image
     margin: float = 4.0  # px: points this close to a border / occlusion edge are left out
+    max_gap: int = 20  # rendered pairs: frames apart (30 Hz), drawn from 1..max_gap
     photo_scale: tuple[float, float] = (0.6, 1.6)  # photo resize range (log-uniform, then cover)
     jitter: Photometric = field(default_factory=lambda: TRAINING_JITTER)  # on both images
     num_samples: int | None = None  # pairs per pass; None = endless stream
@@ -65,5 +66,7 @@ class PairConfig:
         lo, hi = self.photo_scale
         if not 0.0 < lo <= hi:
             raise DataError(f"PairConfig.photo_scale={self.photo_scale!r}: need 0 < lo <= hi.")
+        if not isinstance(self.max_gap, int) or self.max_gap < 1:
+            raise DataError(f"PairConfig.max_gap={self.max_gap!r}: must be an int >= 1 frame.")
         if self.num_samples is not None and self.num_samples < 1:
             raise DataError(f"PairConfig.num_samples={self.num_samples!r}: use None or >= 1.")

@@ -1,11 +1,12 @@
 """Pairs from the textured-room renderer (``synthetic.render_pair``).
 
-Two views of a random room of textured planes and boxes along a camera path: real
-parallax and true depth occlusions. Positions and visibility come from the renderer's
-exact ``pair.tracks``; points near a depth discontinuity (in either view) or the image
-border are left out as ambiguous. Room textures: photos of all the split's folders (two scenes
-in three) or procedural ones; procedural only when no photo data is found and no
-``data_root`` was given. ``pairs_per_scene`` neighbouring samples share one room.
+Two views, 1 to ``PairConfig.max_gap`` frames apart, of a random room of textured planes
+and boxes along a camera path: real parallax and true depth occlusions. Positions and
+visibility come from the renderer's exact ``pair.tracks``; points near a depth
+discontinuity (in either view) or the image border are left out as ambiguous. Room
+textures: photos of all the split's folders (two scenes in three) or procedural ones;
+procedural only when no photo data is found and no ``data_root`` was given.
+``pairs_per_scene`` neighbouring samples share one room.
 """
 
 from __future__ import annotations
@@ -69,7 +70,12 @@ class RenderedMaker:
         scene_seed = render_seed // PAIRS_PER_SCENE
         textures = tuple(self.folders) if self.folders and scene_seed % 3 else None
         pair = self._render(
-            render_seed, cfg.width, cfg.height, textures=textures, pairs_per_scene=PAIRS_PER_SCENE
+            render_seed,
+            cfg.width,
+            cfg.height,
+            textures=textures,
+            max_gap=cfg.max_gap,
+            pairs_per_scene=PAIRS_PER_SCENE,
         )
         w, h, margin = cfg.width, cfg.height, cfg.margin
         edges1 = depth_edge_distance(pair.depth1)
