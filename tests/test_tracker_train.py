@@ -74,6 +74,9 @@ def test_stage_plan_and_schedule():
     plan = stage_plan(TrainConfig(stage="all", steps=100))
     assert [s for s, _ in plan] == ["primitives", "occlusion", "homography", "video", "fine"]
     assert sum(n for _, n in plan) == 100
+    # the paper's four stages keep the v1 recipe's split (2400 steps: 240 / 240 / 1320 / 600)
+    v1 = stage_plan(TrainConfig(stage="primitives,occlusion,homography,fine", steps=2400))
+    assert [n for _, n in v1] == [240, 240, 1320, 600]
     assert stage_plan(TrainConfig(stage="fine", steps=7)) == [("fine", 7)]
     # a comma list runs in curriculum order, the steps split by the stages' shares
     assert stage_plan(TrainConfig(stage="fine,video", steps=90)) == [("video", 70), ("fine", 20)]
@@ -84,23 +87,26 @@ def test_stage_plan_and_schedule():
 
 
 def test_train_resume_export(tmp_path):
-    cfg = small_config()
+    cfg = small_config(steps=20)
+    assert [n for _, n in stage_plan(cfg)] == [1, 1, 6, 9, 3]
     metrics = train(cfg, tmp_path / "run", dataset_fn=stand_in)
     for name in ("train_log.csv", "val_log.csv", "val_log.jsonl", "last.pt", "config.json"):
         assert (tmp_path / "run" / name).is_file()
     assert {"coarse_acc6", "fine_acc1", "ocl_recall"} <= set(metrics)
     rows = (tmp_path / "run" / "train_log.csv").read_text().splitlines()
-    assert len(rows) == 1 + 10
+    assert len(rows) == 1 + 20
     vals = [json.loads(x) for x in (tmp_path / "run" / "val_log.jsonl").read_text().splitlines()]
-    assert vals[0]["stage"] == "init" and vals[-1]["step"] == 10
+    assert vals[0]["stage"] == "init" and vals[-1]["step"] == 20
 
     blob = load_checkpoint(tmp_path / "run" / "last.pt")
-    assert blob["train"]["global_step"] == 10
+    assert blob["train"]["global_step"] == 20
     # resume after stage 2 (occlusion) with a longer plan: homography, video, fine run again
     mid = tmp_path / "run" / "stage_1_occlusion.pt"
     assert load_checkpoint(mid)["train"]["global_step"] == 2
-    train(small_config(steps=12), tmp_path / "run", resume=str(mid), dataset_fn=stand_in)
-    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + 5 + 4 + 1
+    longer = small_config(steps=24)
+    train(longer, tmp_path / "run", resume=str(mid), dataset_fn=stand_in)
+    rest = sum(n for _, n in stage_plan(longer)[2:])
+    assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 2 + rest
 
     # a new schedule from finished weights (--init-from)
     train(

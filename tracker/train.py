@@ -42,7 +42,15 @@ from tracker.checkpoint import load_checkpoint, load_state, save_checkpoint
 from tracker.model import TransformerTracker
 
 STAGES = ("primitives", "occlusion", "homography", "video", "fine")
-STAGE_SHARES = {"primitives": 0.1, "occlusion": 0.1, "homography": 0.35, "video": 0.35, "fine": 0.1}
+#: Relative step shares; a plan normalises them over its stages (the four of the paper's
+#: curriculum keep the v1 recipe's 0.1 / 0.1 / 0.55 / 0.25, ``video,fine`` splits 7 : 2).
+STAGE_SHARES = {
+    "primitives": 0.1,
+    "occlusion": 0.1,
+    "homography": 0.55,
+    "video": 0.875,
+    "fine": 0.25,
+}
 
 
 @dataclass
@@ -62,7 +70,7 @@ class TrainConfig:
     pos_weight: float = 0.1  # coarse position loss (smooth L1, cell units)
     ocl_weight: float = 1.0  # final weight of the OCL cross-entropy
     max_gap: int | None = None  # rendered pairs: frames apart at most (None: PairConfig's)
-    video_share: float = 0.5  # share of each video / fine batch taken from rendered video
+    video_share: float = 0.5  # share of each video / fine batch from rendered video (0: none)
     rendered_cache: str | None = None  # folder of `python -m tracker.data cache`; None: render
     backbone_blocks: tuple[str, ...] = ()  # backbone modules to fine-tune, e.g. block5 fusion
     backbone_lr: float = 0.1  # their learning rate, as a factor of ``lr``
