@@ -316,3 +316,15 @@ def test_pair_cache_round_trip_resume_and_errors(tmp_path: Path) -> None:
         CachedPairs(out, cfg, seed=0)
     with pytest.raises(DataError, match="not a pair cache"):
         CachedPairs(tmp_path, cfg, seed=0)
+
+
+def test_cache_cli_writes_and_refuses_other_settings(tmp_path: Path, capsys) -> None:
+    from tracker.data.__main__ import main
+
+    out = str(tmp_path / "c")
+    args = ["cache", "--kind", "primitives", "--count", "3", "--size", "64", "64", "--out", out]
+    main([*args, "--points", "16"])
+    assert "complete" in capsys.readouterr().out
+    assert len(list((tmp_path / "c").glob("shard_*.npz"))) == 1
+    with pytest.raises(SystemExit, match="other settings"):
+        main([*args, "--points", "8"])
