@@ -6,8 +6,8 @@ For each folder (default: HPatches churchill and Oxford graf, 640x480 as in
 ``tracking.py``) and pair 1 -> k, the ``--points`` keypoints `LearnedTracker.detect` finds
 in each image are mapped into the other by the true homography. Repeatability at r px:
 the share of the mapped keypoints that land inside the other image and have a keypoint
-there within r px (both directions pooled). Fine-tuning the backbone changes the
-reliability map the detector scores with; this says whether re-detection suffered.
+there within r px (both directions pooled): whether a change to the backbone (its
+reliability map scores the detections) costs re-detection.
 """
 
 from __future__ import annotations

@@ -151,26 +151,6 @@ def test_video_stage_mixes_homography_and_rendered_pairs(tmp_path):
     assert metrics["steps_per_s"] > 0
 
 
-def test_backbone_blocks_fine_tune_and_export(tmp_path):
-    from tracker.learned import load_tracker_modules, shipped_weights
-
-    cfg = small_config(stage="video", steps=3, backbone_blocks=("fusion",), backbone_lr=10.0)
-    train(cfg, tmp_path / "run", dataset_fn=stand_in)
-    blob = load_checkpoint(tmp_path / "run" / "last.pt")
-    assert blob["backbone"] is not None
-    original, _, _ = load_tracker_modules(shipped_weights())
-    tuned = blob["backbone"]
-    assert not torch.equal(
-        tuned["fusion.0.conv.weight"], original.state_dict()["fusion.0.conv.weight"]
-    )
-    assert torch.equal(tuned["block1.0.conv.weight"], original.state_dict()["block1.0.conv.weight"])
-    out = export(str(tmp_path / "run" / "last.pt"), tmp_path / "ship.pt", None, "auto")
-    shipped = load_checkpoint(out)["backbone"]["fusion.0.conv.weight"]
-    assert torch.equal(shipped, tuned["fusion.0.conv.weight"].half())
-    with pytest.raises(ValueError, match="block9"):
-        train(small_config(backbone_blocks=("block9",)), tmp_path / "bad", dataset_fn=stand_in)
-
-
 def test_gpu_preset_refuses_without_cuda(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(SystemExit) as exc:

@@ -14,9 +14,8 @@ Curriculum (the paper's, then video; ``all`` runs the stages in order, split by 
   video       homography pairs mixed with rendered video pairs 1..max_gap frames apart,
               whose OCL labels come from the depth test (true occlusion, not only the border)
   fine        the fine module alone (coarse frozen), L1 on the sub-pixel position, video mix
-The XFeat backbone is frozen unless ``backbone_blocks`` names blocks to fine-tune (at
-``backbone_lr`` times the rate, with its reliability map held to the original's, which
-re-detection uses). Validation on bsds_val homography pairs and rendered val video.
+The XFeat backbone stays frozen (features under no_grad). Validation on bsds_val
+homography pairs and rendered val video.
 Under ``torchrun`` (WORLD_SIZE set) the same command trains with DDP; rank 0 logs and saves.
 """
 
@@ -72,9 +71,6 @@ class TrainConfig:
     max_gap: int | None = None  # rendered pairs: frames apart at most (None: PairConfig's)
     video_share: float = 0.5  # share of each video / fine batch from rendered video (0: none)
     rendered_cache: str | None = None  # folder of `python -m tracker.data cache`; None: render
-    backbone_blocks: tuple[str, ...] = ()  # backbone modules to fine-tune, e.g. block5 fusion
-    backbone_lr: float = 0.1  # their learning rate, as a factor of ``lr``
-    reliability_weight: float = 1.0  # L1 of the reliability map to the original backbone's
     val_pairs: int = 48  # per validation set (homography, rendered video)
     val_size: tuple[int, int] = (256, 256)  # (H, W) of the validation pairs
     val_every: int = 200
@@ -259,13 +255,9 @@ def batches(datasets: list, sizes: list[int], workers: int) -> Iterator[dict[str
         yield {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
-def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor, reliability: bool = False):
-    """1/8 descriptors and 1/4 fine maps; gradients flow only into trainable blocks."""
-    trainable = any(p.requires_grad for p in backbone.parameters())
-    with torch.set_grad_enabled(trainable and torch.is_grad_enabled()):
-        out = backbone(images, with_fine=True)
-    if reliability:
-        return out.feats, out.fine, out.reliability
+@torch.no_grad()
+def backbone_maps(backbone: XFeatBackbone, images: torch.Tensor):
+    out = backbone(images, with_fine=True)
     return out.feats, out.fine
 
 
@@ -342,8 +334,6 @@ def build_val(backbone: XFeatBackbone, cfg: TrainConfig, kind: str = "homography
         f2, fi2 = backbone_maps(backbone, batch["image2"])
         items.append(
             {
-                "image1": batch["image1"],
-                "image2": batch["image2"],
                 "feats1": f1,
                 "fine1": fi1,
                 "feats2": f2,
@@ -462,37 +452,6 @@ def load_backbone(path: str | None) -> XFeatBackbone:
     return backbone.eval()
 
 
-def backbone_source(*paths: str | None) -> str | None:
-    """The first of ``paths`` that holds backbone weights (None: the shipped weights)."""
-    for path in paths:
-        if path and load_checkpoint(path).get("backbone") is not None:
-            return path
-    return None
-
-
-def set_backbone_trainable(backbone: XFeatBackbone, blocks) -> list[nn.Parameter]:
-    """Freeze the backbone but for the named child modules; returns their parameters."""
-    names = dict(backbone.named_children())
-    bad = [b for b in blocks if b not in names]
-    if bad:
-        raise ValueError(f"backbone_blocks {bad}: the backbone's blocks are {list(names)}")
-    for p in backbone.parameters():
-        p.requires_grad_(False)
-    params = [p for b in blocks for p in names[b].parameters()]
-    for p in params:
-        p.requires_grad_(True)
-    return params
-
-
-@torch.no_grad()
-def refresh_val(backbone: XFeatBackbone, val: dict[str, list[dict]]) -> None:
-    """Recompute the val sets' backbone maps (after the backbone has been trained)."""
-    for items in val.values():
-        for item in items:
-            item["feats1"], item["fine1"] = backbone_maps(backbone, item["image1"])
-            item["feats2"], item["fine2"] = backbone_maps(backbone, item["image2"])
-
-
 def train(
     cfg: TrainConfig,
     out: Path,
@@ -527,14 +486,7 @@ def train(
     log = Logger(out, main)
 
     plan = stage_plan(cfg)
-    backbone = load_backbone(backbone_path or backbone_source(resume, init_from)).to(device)
-    tune_backbone = bool(cfg.backbone_blocks)
-    teacher = None
-    if tune_backbone and cfg.reliability_weight > 0:
-        # the backbone the run started from (a resumed run's own backbone has moved)
-        teacher = load_backbone(backbone_path or backbone_source(init_from)).to(device)
-        teacher.requires_grad_(False)
-    set_backbone_trainable(backbone, ())
+    backbone = load_backbone(backbone_path).to(device)
     model = TransformerTracker(cfg.model).to(device)
     start_stage, start_step, global_step, best = 0, 0, 0, -1.0
     opt_state = None
@@ -574,7 +526,7 @@ def train(
         }
         save_checkpoint(
             out / name,
-            backbone=backbone if tune_backbone else None,
+            backbone=None,
             model=model,
             config={"model": model.conf, "train": asdict(cfg)},
             meta={"metrics": metrics, "global_step": global_step},
@@ -585,8 +537,6 @@ def train(
         nonlocal metrics, best
         if not val:
             return
-        if tune_backbone:
-            refresh_val(backbone, val)
         metrics, score = {}, 0.0
         for prefix, items in val.items():
             m = validate(model, items)
@@ -611,12 +561,9 @@ def train(
             continue
         params = set_trainable(model, stage)
         lr = cfg.fine_lr if stage == "fine" else cfg.lr
-        groups = param_groups(model, params, lr)
-        tuned = set_backbone_trainable(backbone, cfg.backbone_blocks if stage != "fine" else ())
-        if tuned:
-            blr = lr * cfg.backbone_lr
-            groups.append({"params": tuned, "lr": blr, "base_lr": blr})
-        optimizer = torch.optim.AdamW(groups, weight_decay=cfg.weight_decay)
+        optimizer = torch.optim.AdamW(
+            param_groups(model, params, lr), weight_decay=cfg.weight_decay
+        )
         first = start_step if si == start_stage else 0
         if si == start_stage and opt_state is not None and first > 0:
             optimizer.load_state_dict(opt_state)
@@ -651,8 +598,8 @@ def train(
             img1, img2 = batch["image1"].to(device), batch["image2"].to(device)
             p1, p2 = batch["points1"].to(device), batch["points2"].to(device)
             visible = batch["visible"].to(device)
-            f1, fi1, r1 = backbone_maps(backbone, img1, reliability=True)
-            f2, fi2, r2 = backbone_maps(backbone, img2, reliability=True)
+            f1, fi1 = backbone_maps(backbone, img1)
+            f2, fi2 = backbone_maps(backbone, img2)
             h, w = f2.shape[-2:]
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 if stage == "fine":  # through net's forward, so DDP syncs the gradients
@@ -672,16 +619,9 @@ def train(
                         k: (v.float() if v.is_floating_point() else v) for k, v in out_c.items()
                     }
                     losses = coarse_losses(out_c, p2, visible, h, w, ocl_w, cfg.pos_weight)
-            if tuned and teacher is not None:
-                with torch.no_grad():
-                    t1 = teacher(img1, with_fine=False).reliability
-                    t2 = teacher(img2, with_fine=False).reliability
-                rel = 0.5 * ((r1 - t1).abs().mean() + (r2 - t2).abs().mean())
-                losses["loss"] = losses["loss"] + cfg.reliability_weight * rel
-                losses["reliability"] = rel.detach()
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(params + tuned, 1.0)
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
             optimizer.step()
             global_step += 1
             steps_done += 1
@@ -729,7 +669,7 @@ def export(
     model_conf: dict | None = None,
 ) -> Path:
     """Write the shipped fp16 checkpoint (backbone + model + config)."""
-    backbone = load_backbone(backbone_path or backbone_source(ckpt))
+    backbone = load_backbone(backbone_path)
     meta: dict = {}
     if ckpt:
         blob = load_checkpoint(ckpt)
@@ -845,8 +785,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--max-gap", type=int, default=None, help="rendered pairs: frames apart")
     p.add_argument("--video-share", type=float, default=None, help="rendered share of a batch")
     p.add_argument("--rendered-cache", default=None, help="folder from `tracker.data cache`")
-    p.add_argument("--backbone-blocks", default=None, help="e.g. block5,fusion; none: frozen")
-    p.add_argument("--backbone-lr", type=float, default=None, help="factor of --lr")
     p.add_argument("--val-every", type=int, default=None)
     p.add_argument("--val-pairs", type=int, default=None)
     p.add_argument("--save-minutes", type=float, default=None)
@@ -869,10 +807,6 @@ def main(argv: list[str] | None = None) -> None:
         "max_gap": a.max_gap,
         "video_share": a.video_share,
         "rendered_cache": a.rendered_cache,
-        "backbone_blocks": None
-        if a.backbone_blocks is None
-        else tuple(b for b in a.backbone_blocks.split(",") if b not in ("", "none")),
-        "backbone_lr": a.backbone_lr,
         "val_every": a.val_every,
         "val_pairs": a.val_pairs,
         "save_minutes": a.save_minutes,
