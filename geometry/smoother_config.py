@@ -28,6 +28,9 @@ class SmootherConfig:
     odometry_rot_sigma: float = 0.1  # weak between-keyframe factor, rad (keeps it well-posed)
     odometry_trans_sigma: float = 0.5  # fraction of the step length (+ 0.01 map units)
     iterations: int = 10  # Levenberg-Marquardt iterations per update, at most
+    # at most this many iterations of the bundle adjustment of the whole map at the end of a
+    # run (Odometry.finish: every kept keyframe, ended tracks' landmarks included); 0 = none
+    final_iterations: int = 50
     # "window": sliding-window bundle adjustment (geometry.window_ba: no scale locked in by
     # early linearisation); "batch" / "isam2": gtsam's Batch / Incremental FixedLagSmoother
     backend: str = "window"

@@ -664,3 +664,61 @@ def test_first_map_is_the_one_the_window_fits(monkeypatch, multiview):
         assert "window fit" in results[k].message and error < 3.0
     else:
         assert error > 30.0
+
+
+def _map_residual_px(odo) -> float:
+    """Median reprojection error (px) of every kept keyframe observation of a landmark."""
+    points = {**odo.map.archive, **odo.map.landmarks}
+    errors = []
+    for kf in odo.map.keyframes.values():
+        cTw = np.linalg.inv(kf.pose)
+        for tid, uv in zip(kf.ids.tolist(), kf.normalized, strict=True):
+            if tid in points:
+                X = cTw[:3, :3] @ points[tid] + cTw[:3, 3]
+                errors.append(np.linalg.norm(X[:2] / X[2] - uv) * odo.focal)
+    return float(np.median(errors))
+
+
+def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():
+    poses = _motion("orbit", 120)
+    frames = make_tracks(poses, noise_px=1.0, end_prob=0.08, seed=3)
+    odo, results = run(frames)
+    gt = gt_traj(poses)
+    before, residual = odo.trajectory(), _map_residual_px(odo)
+    note = odo.finish()
+    m = re.fullmatch(r"final bundle adjustment: (\d+) keyframes, (\d+) landmarks, \d+ ms", note)
+    assert m, note
+    assert int(m.group(1)) == len(odo.map.keyframes)
+    # the tracks end young, so most landmarks it adjusts belong to ended tracks
+    assert int(m.group(2)) > 3 * len(results[-1].landmark_ids)
+    # the keyframes moved, the map still fits its observations (the residual is the noise's),
+    # and the run is not broken: whether it helps the ATE is the VO benchmark's to judge
+    moved = np.linalg.norm(odo.trajectory().positions - before.positions, axis=1)
+    assert moved.max() > 1e-4
+    assert _map_residual_px(odo) < 1.01 * residual
+    assert ate_rmse(odo.trajectory(), gt) < 1.2 * ate_rmse(before, gt)
+
+    from geometry.smoother import SmootherConfig
+
+    odo0 = Odometry(CAM, smoother=SmootherConfig(final_iterations=0))
+    for f in frames:
+        odo0.update(*f)
+    kept = odo0.trajectory()
+    assert odo0.finish() == ""
+    np.testing.assert_array_equal(odo0.trajectory().poses, kept.poses)
+    np.testing.assert_array_equal(kept.poses, before.poses)
+
+
+def test_the_archive_keeps_only_landmarks_a_kept_keyframe_saw():
+    from vo_front.odometry_base import MapState
+
+    state = MapState(keep_observations=5)
+    for i in range(40):
+        state.add_frame(float(i), np.eye(4), None)
+        ids = np.arange(10 * i, 10 * i + 10)
+        state.new_keyframe(i, np.eye(4), ids, np.zeros((10, 2)))
+        state.archive.update({int(t): np.zeros(3) for t in ids})
+    # pruned at keyframe 30 to what keyframes 25-30 saw; keyframes 31-39 added theirs since
+    assert set(state.archive) == set(range(250, 400))
+    state.forget_map()
+    assert state.archive == {}

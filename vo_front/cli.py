@@ -423,6 +423,9 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
         if live:
             metrics.extra["dropped_frames"] = seq.dropped
             _live_end_note(bar, seq, done, n)
+        note = frontend.finish()  # the whole map bundle-adjusted once
+        if note:
+            metrics.extra["final_bundle_adjustment"] = note
         trajectory = frontend.trajectory()  # smoothed poses of every processed frame
         for obs in observers:
             if hasattr(obs, "finalize"):

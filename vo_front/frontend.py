@@ -202,6 +202,13 @@ class Frontend:
         """The odometry's trajectory so far (geometry.trajectory.Trajectory)."""
         return self.odometry.trajectory()
 
+    def finish(self) -> str:
+        """The end of a run: the odometry's bundle adjustment of its whole map
+        (`Odometry.finish`), after which `trajectory` is the final estimate; returns a note
+        ("" for an odometry without one)."""
+        finish = getattr(self.odometry, "finish", None)  # a stand-in may have none
+        return finish() if finish is not None else ""
+
     def skip(self, timestamp: float, message: str) -> FrameResult:
         """Record a frame that could not be read (no pose; live tracks carry over)."""
         index = self._index

@@ -47,6 +47,7 @@ step 2 is the :class:`~vo_front.odometry_init.Initializer`, which works on that 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -164,6 +165,41 @@ class Odometry:
         )
         stamps = np.array([f.timestamp for f in frames], dtype=np.float64)
         return Trajectory(stamps, poses)
+
+    def finish(self) -> str:
+        """Bundle-adjust the whole current map once, at the end of a run: every keyframe that
+        keeps its observations and every landmark two of them saw, those of ended tracks
+        included (the window only held the last ones), so that `trajectory` is the best
+        estimate of the run. The poses given frame by frame are unchanged; returns a note."""
+        cfg = self.smoother_config
+        keys = [k for k in sorted(self.map.keyframes) if k >= self.map.map_start]
+        keys = [k for k in keys if len(self.map.keyframes[k].ids)]
+        if cfg.final_iterations <= 0 or not self.map.initialized or len(keys) < 3:
+            return ""
+        tic = time.perf_counter()
+        whole = replace(
+            cfg, lag_keyframes=len(keys), held_keyframes=0, iterations=cfg.final_iterations
+        )
+        ba = WindowBundleAdjuster(self.focal, whole)
+        points = {**self.map.archive, **self.map.landmarks}
+        seen: dict[int, list] = {}
+        for k in keys:
+            kf = self.map.keyframes[k]
+            ba.add_keyframe(k, kf.pose)
+            for tid, uv in zip(kf.ids.tolist(), kf.normalized, strict=True):
+                if tid in points:
+                    seen.setdefault(tid, []).append((k, uv))
+        used = sum(ba.add_landmark(t, points[t], obs) for t, obs in seen.items())
+        try:
+            ba.update()
+        except RuntimeError as exc:
+            return f"final bundle adjustment failed ({str(exc).strip()[:80]}); poses kept"
+        for k, pose in ba.keyframe_poses().items():
+            self.map.keyframes[k].pose = pose
+        for tid, X in ba.landmarks().items():
+            (self.map.landmarks if tid in self.map.landmarks else self.map.archive)[tid] = X
+        ms = 1e3 * (time.perf_counter() - tic)
+        return f"final bundle adjustment: {len(keys)} keyframes, {used} landmarks, {ms:.0f} ms"
 
     @property
     def state(self) -> str:
@@ -361,7 +397,7 @@ class Odometry:
         live = set(ids[inliers].tolist())
         dead = [t for t in self.map.landmarks if t not in live]  # their tracks ended
         for t in dead:
-            del self.map.landmarks[t]
+            self.map.archive[t] = self.map.landmarks.pop(t)
         self.map.first_view = {t: v for t, v in self.map.first_view.items() if t in live}
         if self._smoother is not None:
             self._smoother.forget(dead)
@@ -559,6 +595,8 @@ class Odometry:
         for tid, X in sm.landmarks().items():
             if tid in self.map.landmarks:
                 self.map.landmarks[tid] = X
+            elif tid in self.map.archive:
+                self.map.archive[tid] = X
         return ""
 
     # ------------------------------------------------------------------ lost

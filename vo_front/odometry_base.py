@@ -144,6 +144,9 @@ class MapState:
     keyframes: dict[int, KeyframeRecord] = field(default_factory=dict)  # by key
     next_key: int = 0  # key of the next keyframe
     landmarks: dict[int, np.ndarray] = field(default_factory=dict)  # track id -> world point
+    # landmarks of ended tracks that a keyframe with observations still saw (Odometry.finish)
+    archive: dict[int, np.ndarray] = field(default_factory=dict)
+    map_start: int = 0  # key of the current map's first keyframe
     # track id without a landmark -> (frame index, normalised xy) of its first view
     first_view: dict[int, tuple[int, np.ndarray]] = field(default_factory=dict)
     last_pose: np.ndarray = field(default_factory=lambda: np.eye(4))  # the last frame's pose
@@ -168,9 +171,15 @@ class MapState:
         self.next_key += 1
         self.keyframes[key] = KeyframeRecord(index, pose.copy(), ids.copy(), nrm.copy())
         self.frames[index].keyframe = key
+        cleared = False
         for old in [k for k in self.keyframes if k < key - self.keep_observations]:
             kf = self.keyframes[old]
+            cleared |= len(kf.ids) > 0
             kf.ids, kf.normalized = kf.ids[:0], kf.normalized[:0]
+        if cleared and key % 10 == 0:  # the archive keeps what a kept keyframe saw
+            seen = [kf.ids for kf in self.keyframes.values() if len(kf.ids)]
+            keep = set(np.concatenate(seen).tolist()) if seen else set()
+            self.archive = {t: X for t, X in self.archive.items() if t in keep}
         return key
 
     def last_keyframe(self) -> KeyframeRecord:
@@ -210,6 +219,7 @@ class MapState:
         """Drop the landmarks, the first views and the initialisation window (tracking was
         lost); the frames and keyframes stay."""
         self.landmarks = {}
+        self.archive = {}
         self.initialized = False
         self.init_key = None
         self.pending = []

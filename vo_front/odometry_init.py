@@ -513,6 +513,7 @@ class Initializer:
             self._remember_window_views(poses)
         self.map.pending = []
         self.map.initialized = True
+        self.map.map_start = self.map.init_key
         return key, smsg
 
     def _remember_window_views(self, poses: dict[int, np.ndarray]) -> None:
