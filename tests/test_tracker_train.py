@@ -172,3 +172,15 @@ def test_gpu_preset_recipe_runs_tiny_on_cpu(tmp_path):
     metrics = train(TrainConfig(**{**recipe, **tiny}), tmp_path / "run", dataset_fn=stand_in)
     assert np.isfinite(metrics["coarse_acc6"]) and metrics["stage"] == "fine"
     assert load_checkpoint(tmp_path / "run" / "last.pt")["train"]["global_step"] == 4
+
+
+def test_learning_rates_reach_the_run_config(tmp_path, monkeypatch):
+    import tracker.train as tt
+
+    seen = {}
+    monkeypatch.setattr(tt, "train", lambda cfg, *a, **k: seen.setdefault("cfg", cfg) and {})
+    main(
+        ["--stage", "homography,fine", "--lr", "5e-5", "--fine-lr", "2.5e-4"]
+        + ["--out", str(tmp_path / "run")]
+    )
+    assert seen["cfg"].lr == 5e-5 and seen["cfg"].fine_lr == 2.5e-4

@@ -778,6 +778,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--init-from", default=None, help="start a new schedule from these weights")
     p.add_argument("--batch", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--fine-lr", type=float, default=None, help="the fine stage's rate")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--size", type=int, nargs=2, default=None, metavar=("H", "W"))
@@ -799,6 +800,7 @@ def main(argv: list[str] | None = None) -> None:
         "steps": a.steps,
         "batch": a.batch,
         "lr": a.lr,
+        "fine_lr": a.fine_lr,
         "threads": a.threads,
         "workers": a.workers,
         "height": a.size[0] if a.size else None,
