@@ -1,5 +1,6 @@
 """Odometry on synthetic track sequences with exact ground truth."""
 
+import dataclasses
 import re
 
 import cv2
@@ -667,16 +668,14 @@ def test_first_map_is_the_one_the_window_fits(monkeypatch, multiview):
 
 
 def _map_residual_px(odo) -> float:
-    """Median reprojection error (px) of every kept keyframe observation of a landmark."""
-    points = {**odo.map.archive, **odo.map.landmarks}
-    errors = []
-    for kf in odo.map.keyframes.values():
-        cTw = np.linalg.inv(kf.pose)
-        for tid, uv in zip(kf.ids.tolist(), kf.normalized, strict=True):
-            if tid in points:
-                X = cTw[:3, :3] @ points[tid] + cTw[:3, 3]
-                errors.append(np.linalg.norm(X[:2] / X[2] - uv) * odo.focal)
-    return float(np.median(errors))
+    """Median reprojection error (px) of every kept keyframe observation of a landmark,
+    ended tracks' included."""
+    whole = dataclasses.replace(odo.map, landmarks={**odo.map.archive, **odo.map.landmarks})
+    errors = [
+        whole.reprojection_errors(kf.pose, kf.ids, kf.normalized)[1]
+        for kf in odo.map.keyframes.values()
+    ]
+    return float(np.median(np.concatenate(errors)) * odo.focal)
 
 
 def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():

@@ -172,8 +172,8 @@ class Odometry:
         included (the window only held the last ones), so that `trajectory` is the best
         estimate of the run. The poses given frame by frame are unchanged; returns a note."""
         cfg = self.smoother_config
-        keys = [k for k in sorted(self.map.keyframes) if k >= self.map.map_start]
-        keys = [k for k in keys if len(self.map.keyframes[k].ids)]
+        kfs = self.map.keyframes
+        keys = [k for k in sorted(kfs) if k >= self.map.map_start and len(kfs[k].ids)]
         if cfg.final_iterations <= 0 or not self.map.initialized or len(keys) < 3:
             return ""
         tic = time.perf_counter()
