@@ -19,6 +19,10 @@ Same interface as :class:`geometry.smoother.KeyframeSmoother`; use
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import gtsam
 import numpy as np
 
@@ -33,12 +37,19 @@ HOLD_SIGMA = 1e-6  # prior on a held keyframe (rad, map units)
 # keeps a landmark behind a camera determinate (the fixed-lag smoother's 1x pulls landmarks
 # back to their triangulation)
 LANDMARK_PRIOR_SCALE = 100.0
+FOCAL_PRIOR = 0.1  # with refine_focal: prior sigma of the focal length, x the nominal one
+CALIBRATION_KEY = gtsam.symbol("c", 0)
 
 
 class WindowBundleAdjuster:
     """Queue keyframes, landmarks and observations, then :meth:`update` once per keyframe."""
 
-    def __init__(self, focal: float, config: SmootherConfig | None = None):
+    def __init__(
+        self, focal: float, config: SmootherConfig | None = None, refine_focal: bool = False
+    ):
+        """``focal``: the nominal focal length (px) the normalised observations are scaled
+        by; ``refine_focal``: the focal length is a variable too (one for every keyframe;
+        after `update`, ``focal_estimate`` and its marginal ``focal_sigma``, both px)."""
         if not focal > 0:
             raise ValueError(f"focal must be > 0 (pixels), got {focal}")
         self.config = cfg = config or SmootherConfig()
@@ -52,6 +63,9 @@ class WindowBundleAdjuster:
         self._obs: dict[int, dict[int, np.ndarray]] = {}  # keyframe -> landmark -> normalised xy
         self._points: dict[int, np.ndarray] = {}
         self._prior_sigma: dict[int, float] = {}  # landmark -> weak prior sigma (map units)
+        self.refine_focal = bool(refine_focal)
+        self.focal_estimate = self.focal
+        self.focal_sigma = float("nan")
 
     # ------------------------------------------------------------------ queries
     def has_keyframe(self, key: int) -> bool:
@@ -175,24 +189,27 @@ class WindowBundleAdjuster:
                 graph.add(gtsam.PriorFactorPose3(pose_key(k), P, hold))
             for lid, uv in self._obs[k].items():
                 if lid in use:
-                    graph.add(
-                        gtsam.GenericProjectionFactorCal3_S2(
-                            uv * self.focal,
-                            self._pix_noise,
-                            pose_key(k),
-                            landmark_key(lid),
-                            self._K,
-                        )
-                    )
+                    graph.add(self._projection(uv * self.focal, k, lid))
         for lid in used:
             X = gtsam.Point3(self._points[lid])
             values.insert(landmark_key(lid), X)
             noise = gtsam.noiseModel.Isotropic.Sigma(3, self._prior_sigma[lid])
             graph.add(gtsam.PriorFactorPoint3(landmark_key(lid), X, noise))
+        if self.refine_focal:
+            calibration = gtsam.Cal3Bundler(self.focal_estimate, 0.0, 0.0, 0.0, 0.0)
+            values.insert(CALIBRATION_KEY, calibration)
+            sigmas = np.array([FOCAL_PRIOR * self.focal, 1e-6, 1e-6])  # no radial distortion
+            noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+            graph.add(gtsam.PriorFactorCal3Bundler(CALIBRATION_KEY, calibration, noise))
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(cfg.iterations)
         params.setRelativeErrorTol(1e-4)
-        result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        with _quiet_stdout(self.refine_focal):
+            result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+            if self.refine_focal:
+                self.focal_estimate = float(result.atCal3Bundler(CALIBRATION_KEY).fx())
+                cov = gtsam.Marginals(graph, result).marginalCovariance(CALIBRATION_KEY)
+                self.focal_sigma = float(np.sqrt(cov[0, 0]))
         # landmarks no kept keyframe sees any more leave (the new keyframe's observations
         # are in by now)
         for lid in [i for i in self._points if i not in count]:
@@ -201,3 +218,32 @@ class WindowBundleAdjuster:
             self._poses[k] = result.atPose3(pose_key(k)).matrix()
         for lid in used:
             self._points[lid] = np.asarray(result.atPoint3(landmark_key(lid)))
+
+    def _projection(self, measured: np.ndarray, key: int, lid: int):
+        """Reprojection factor of landmark ``lid`` in keyframe ``key`` (``measured`` in px at
+        the nominal focal length), with the focal length a variable under ``refine_focal``."""
+        if self.refine_focal:
+            return gtsam.GeneralSFMFactor2Cal3Bundler(
+                measured, self._pix_noise, pose_key(key), landmark_key(lid), CALIBRATION_KEY
+            )
+        return gtsam.GenericProjectionFactorCal3_S2(
+            measured, self._pix_noise, pose_key(key), landmark_key(lid), self._K
+        )
+
+
+@contextlib.contextmanager
+def _quiet_stdout(active: bool):
+    """gtsam's calibrated projection factor prints every cheirality exception (a landmark
+    behind a camera in a trial step) to the C++ stdout: keep that out of the caller's output."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)

@@ -685,7 +685,11 @@ def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():
     gt = gt_traj(poses)
     before, residual = odo.trajectory(), _map_residual_px(odo)
     note = odo.finish()
-    m = re.fullmatch(r"final bundle adjustment: (\d+) keyframes, (\d+) landmarks, \d+ ms", note)
+    m = re.fullmatch(
+        r"final bundle adjustment: (\d+) keyframes, (\d+) landmarks; focal length kept: the fit "
+        r"500.0 -> \d+.\d px \([+-]\d.\d %, \d.\d sigma\) is within the noise, \d+ ms",
+        note,
+    )
     assert m, note
     assert int(m.group(1)) == len(odo.map.keyframes)
     # the tracks end young, so most landmarks it adjusts belong to ended tracks
@@ -706,6 +710,32 @@ def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():
     assert odo0.finish() == ""
     np.testing.assert_array_equal(odo0.trajectory().poses, kept.poses)
     np.testing.assert_array_equal(kept.poses, before.poses)
+
+
+@pytest.mark.parametrize("refine", [True, False])
+def test_finish_refits_a_focal_length_that_is_off(refine):
+    """Tracks of a camera with f = 500 px, run as if it had 525: the final adjustment finds
+    the focal length the tracks were made with, and the trajectory comes nearer the truth."""
+    from geometry.smoother import SmootherConfig
+
+    poses = _motion("orbit", 120)
+    wrong = PinholeCamera(640, 480, 525.0, 525.0, 319.5, 239.5)
+    frames = [
+        (t, ids, px, wrong.undistort_points(px))
+        for t, ids, px, _ in make_tracks(poses, noise_px=0.5, end_prob=0.05, seed=4)
+    ]
+    odo = Odometry(wrong, smoother=SmootherConfig(final_refine_focal=refine))
+    for f in frames:
+        odo.update(*f)
+    online = odo.trajectory()
+    note = odo.finish()
+    error = ate_rmse(odo.trajectory(), gt_traj(poses))
+    if not refine:
+        assert "focal" not in note and odo.focal_refined is None
+        return
+    assert re.search(r"focal length refined 525.0 -> \d+.\d px \(-\d.\d %, \d+ sigma\)", note)
+    assert odo.focal_refined == pytest.approx(500.0, rel=0.01)
+    assert error < 0.8 * ate_rmse(online, gt_traj(poses))
 
 
 def test_the_archive_keeps_only_landmarks_a_kept_keyframe_saw():

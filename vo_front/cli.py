@@ -426,6 +426,14 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
         note = frontend.finish()  # the whole map bundle-adjusted once
         if note:
             metrics.extra["final_bundle_adjustment"] = note
+        refined = getattr(frontend.odometry, "focal_refined", None)
+        if refined is not None:  # the calibration is off: say so, the user may fix it
+            metrics.extra["focal_refined_px"] = refined
+            _warn(
+                bar,
+                f"vo-front: note: the tracks fit a focal length of {refined:.1f} px better "
+                f"than the camera's {frontend.odometry.focal:.1f} px; the final trajectory uses it",
+            )
         trajectory = frontend.trajectory()  # smoothed poses of every processed frame
         for obs in observers:
             if hasattr(obs, "finalize"):

@@ -67,6 +67,9 @@ from vo_front.odometry_init import Initializer
 
 __all__ = ["Odometry", "OdometryConfig", "OdometryResult"]
 
+# the final adjustment keeps a refitted focal length this many of its sigmas from the camera's
+FOCAL_MIN_SIGMAS = 5.0
+
 
 class Odometry:
     """Frame-by-frame monocular odometry; see the module docstring.
@@ -114,6 +117,7 @@ class Odometry:
         self._prev: tuple[np.ndarray, np.ndarray] | None = None  # last frame's inlier ids, xy
         self._smoother: WindowBundleAdjuster | KeyframeSmoother | None = None
         self._last_pnp_median_px = np.nan  # median reprojection error (px) of the last PnP
+        self.focal_refined: float | None = None  # px, when `finish` refitted the focal length
 
     # ------------------------------------------------------------------ public API
     def update(
@@ -170,17 +174,35 @@ class Odometry:
         """Bundle-adjust the whole current map once, at the end of a run: every keyframe that
         keeps its observations and every landmark two of them saw, those of ended tracks
         included (the window only held the last ones), so that `trajectory` is the best
-        estimate of the run. The poses given frame by frame are unchanged; returns a note."""
+        estimate of the run. With ``SmootherConfig.final_refine_focal`` a second adjustment
+        fits the focal length as well; its result replaces the first where the fitted focal
+        length lies more than ``FOCAL_MIN_SIGMAS`` from the camera's (``focal_refined``).
+        The poses given frame by frame are unchanged; returns a note."""
         cfg = self.smoother_config
         kfs = self.map.keyframes
         keys = [k for k in sorted(kfs) if k >= self.map.map_start and len(kfs[k].ids)]
         if cfg.final_iterations <= 0 or not self.map.initialized or len(keys) < 3:
             return ""
         tic = time.perf_counter()
+        try:
+            ba, used = self._adjust_map(keys, refine_focal=False)
+        except RuntimeError as exc:
+            return f"final bundle adjustment failed ({str(exc).strip()[:80]}); poses kept"
+        self._keep_adjusted(ba)
+        note = f"final bundle adjustment: {len(keys)} keyframes, {used} landmarks"
+        if cfg.final_refine_focal:
+            note += "; " + self._refine_focal(keys)
+        ms = 1e3 * (time.perf_counter() - tic)
+        return f"{note}, {ms:.0f} ms"
+
+    def _adjust_map(self, keys: list[int], refine_focal: bool):
+        """A bundle adjustment of keyframes ``keys`` and the landmarks two of them saw, run;
+        returns it and the number of landmarks (RuntimeError when it fails)."""
+        cfg = self.smoother_config
         whole = replace(
             cfg, lag_keyframes=len(keys), held_keyframes=0, iterations=cfg.final_iterations
         )
-        ba = WindowBundleAdjuster(self.focal, whole)
+        ba = WindowBundleAdjuster(self.focal, whole, refine_focal=refine_focal)
         points = {**self.map.archive, **self.map.landmarks}
         seen: dict[int, list] = {}
         for k in keys:
@@ -190,16 +212,30 @@ class Odometry:
                 if tid in points:
                     seen.setdefault(tid, []).append((k, uv))
         used = sum(ba.add_landmark(t, points[t], obs) for t, obs in seen.items())
-        try:
-            ba.update()
-        except RuntimeError as exc:
-            return f"final bundle adjustment failed ({str(exc).strip()[:80]}); poses kept"
+        ba.update()
+        return ba, used
+
+    def _keep_adjusted(self, ba: WindowBundleAdjuster) -> None:
         for k, pose in ba.keyframe_poses().items():
             self.map.keyframes[k].pose = pose
         for tid, X in ba.landmarks().items():
             (self.map.landmarks if tid in self.map.landmarks else self.map.archive)[tid] = X
-        ms = 1e3 * (time.perf_counter() - tic)
-        return f"final bundle adjustment: {len(keys)} keyframes, {used} landmarks, {ms:.0f} ms"
+
+    def _refine_focal(self, keys: list[int]) -> str:
+        """The map adjusted again with the focal length free, kept where the fit moved it
+        clearly (``focal_refined``); returns a note."""
+        try:
+            ba, _ = self._adjust_map(keys, refine_focal=True)
+        except RuntimeError as exc:
+            return f"focal length not refined ({str(exc).strip()[:60]})"
+        fit, sigma = ba.focal_estimate, ba.focal_sigma
+        change = f"{self.focal:.1f} -> {fit:.1f} px ({100 * (fit / self.focal - 1):+.1f} %"
+        sigmas = abs(fit - self.focal) / sigma if sigma > 0 else 0.0
+        if not sigmas > FOCAL_MIN_SIGMAS:
+            return f"focal length kept: the fit {change}, {sigmas:.1f} sigma) is within the noise"
+        self._keep_adjusted(ba)
+        self.focal_refined = fit
+        return f"focal length refined {change}, {sigmas:.0f} sigma)"
 
     @property
     def state(self) -> str:
