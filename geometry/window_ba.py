@@ -20,12 +20,11 @@ Same interface as :class:`geometry.smoother.KeyframeSmoother`; use
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
 
 import gtsam
 import numpy as np
 
+from geometry.native_output import silenced
 from geometry.smoother_config import SmootherConfig, landmark_key, pixel_noise, pose_key
 
 __all__ = ["WindowBundleAdjuster"]
@@ -204,7 +203,10 @@ class WindowBundleAdjuster:
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(cfg.iterations)
         params.setRelativeErrorTol(1e-4)
-        with _quiet_stdout(self.refine_focal):
+        # the calibrated factor prints each cheirality exception (a landmark behind a camera
+        # in a trial step) to the C++ stdout
+        quiet = silenced(1) if self.refine_focal else contextlib.nullcontext()
+        with quiet:
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
             if self.refine_focal:
                 self.focal_estimate = float(result.atCal3Bundler(CALIBRATION_KEY).fx())
@@ -229,21 +231,3 @@ class WindowBundleAdjuster:
         return gtsam.GenericProjectionFactorCal3_S2(
             measured, self._pix_noise, pose_key(key), landmark_key(lid), self._K
         )
-
-
-@contextlib.contextmanager
-def _quiet_stdout(active: bool):
-    """gtsam's calibrated projection factor prints every cheirality exception (a landmark
-    behind a camera in a trial step) to the C++ stdout: keep that out of the caller's output."""
-    if not active:
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)

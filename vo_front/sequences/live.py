@@ -16,9 +16,7 @@ increasing. `open_camera` opens a device index, a stream URL or a video file.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import re
 import threading
 import time
@@ -32,6 +30,7 @@ import cv2
 import numpy as np
 
 from geometry.camera import Camera
+from geometry.native_output import silenced
 from vo_front.errors import CalibrationError, SequenceError
 from vo_front.sequences.base import Frame, to_grey
 
@@ -285,23 +284,6 @@ def _source_name(target: int | str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._") or "stream"
 
 
-@contextlib.contextmanager
-def _quiet_native_stderr() -> Iterator[None]:
-    """Silence what OpenCV and FFmpeg print to fd 2 (the caller reports failures itself)."""
-    try:
-        saved = os.dup(2)
-    except OSError:  # no fd 2 (embedded interpreter): nothing to silence
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
 def _prop(capture: object, prop: int) -> float:
     get = getattr(capture, "get", None)
     try:
@@ -338,7 +320,7 @@ def open_camera(
         what = f"stream {target}"
         hint = "no such file, nothing answering at that address, or a protocol OpenCV lacks"
     rt = (not is_file) if realtime is None else bool(realtime)
-    with _quiet_native_stderr():
+    with silenced(2):  # what OpenCV and FFmpeg print (the caller reports failures)
         cap = cv2.VideoCapture(target) if capture is None else capture
         if not cap.isOpened():
             cap.release()
