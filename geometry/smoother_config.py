@@ -31,9 +31,10 @@ class SmootherConfig:
     # at most this many iterations of the bundle adjustment of the whole map at the end of a
     # run (Odometry.finish: every kept keyframe, ended tracks' landmarks included); 0 = none
     final_iterations: int = 50
-    # that adjustment fits the focal length too, and keeps the fit where it lies further than
-    # 5 sigma from the camera's (a calibration that is off); False = the camera's focal length
-    final_refine_focal: bool = True
+    # that adjustment also fits the focal length, kept where it lies over 5 sigma from the
+    # camera's: for a camera without a trusted calibration (off: on KITTI it buys the ATE
+    # with rotation error, docs/design_decisions.md)
+    final_refine_focal: bool = False
     # "window": sliding-window bundle adjustment (geometry.window_ba: no scale locked in by
     # early linearisation); "batch" / "isam2": gtsam's Batch / Incremental FixedLagSmoother
     backend: str = "window"

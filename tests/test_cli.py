@@ -49,7 +49,7 @@ def test_writes_every_output(sequence, tmp_path, capsys):
     assert m["mean_tracks"] > 50 and m["mean_track_length"] > 2
     assert m["path_length"] > 0 and m["ate_rmse"] < 0.1 * m["path_length"]
     assert m["final_bundle_adjustment"].startswith("final bundle adjustment: ")
-    assert "focal_refined_px" not in m  # the rendered camera is exact: its focal length kept
+    assert "focal_refined_px" not in m  # only with smoother.final_refine_focal
     traj = read_tum(out / "trajectory.txt")
     assert len(traj) == 24
     assert len(read_tum(out / "trajectory.online.txt")) == 24

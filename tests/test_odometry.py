@@ -685,11 +685,7 @@ def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():
     gt = gt_traj(poses)
     before, residual = odo.trajectory(), _map_residual_px(odo)
     note = odo.finish()
-    m = re.fullmatch(
-        r"final bundle adjustment: (\d+) keyframes, (\d+) landmarks; focal length kept: the fit "
-        r"500.0 -> \d+.\d px \([+-]\d.\d %, \d.\d sigma\) is within the noise, \d+ ms",
-        note,
-    )
+    m = re.fullmatch(r"final bundle adjustment: (\d+) keyframes, (\d+) landmarks, \d+ ms", note)
     assert m, note
     assert int(m.group(1)) == len(odo.map.keyframes)
     # the tracks end young, so most landmarks it adjusts belong to ended tracks
@@ -714,8 +710,9 @@ def test_finish_bundle_adjusts_the_whole_map_with_ended_tracks_landmarks():
 
 @pytest.mark.parametrize("refine", [True, False])
 def test_finish_refits_a_focal_length_that_is_off(refine):
-    """Tracks of a camera with f = 500 px, run as if it had 525: the final adjustment finds
-    the focal length the tracks were made with, and the trajectory comes nearer the truth."""
+    """Tracks of a camera with f = 500 px, run as if it had 525: with final_refine_focal the
+    final adjustment finds the focal length the tracks were made with, and the trajectory
+    comes nearer the truth; without it the focal length stays."""
     from geometry.smoother import SmootherConfig
 
     poses = _motion("orbit", 120)
@@ -736,6 +733,20 @@ def test_finish_refits_a_focal_length_that_is_off(refine):
     assert re.search(r"focal length refined 525.0 -> \d+.\d px \(-\d.\d %, \d+ sigma\)", note)
     assert odo.focal_refined == pytest.approx(500.0, rel=0.01)
     assert error < 0.8 * ate_rmse(online, gt_traj(poses))
+
+
+def test_finish_keeps_a_focal_length_that_is_right():
+    from geometry.smoother import SmootherConfig
+
+    poses = _motion("orbit", 120)
+    odo = Odometry(CAM, smoother=SmootherConfig(final_refine_focal=True))
+    for f in make_tracks(poses, noise_px=0.5, end_prob=0.05, seed=4):
+        odo.update(*f)
+    note = odo.finish()
+    assert re.search(
+        r"focal length kept: the fit 500.0 -> \d+.\d px \([+-]\d.\d %, \d.\d sigma", note
+    )
+    assert odo.focal_refined is None
 
 
 def test_the_archive_keeps_only_landmarks_a_kept_keyframe_saw():
