@@ -32,8 +32,7 @@ class SmootherConfig:
     # run (Odometry.finish: every kept keyframe, ended tracks' landmarks included); 0 = none
     final_iterations: int = 50
     # that adjustment also fits the focal length, kept where it lies over 5 sigma from the
-    # camera's: for a camera without a trusted calibration (off: on KITTI it buys the ATE
-    # with rotation error, docs/design_decisions.md)
+    # camera's: for a camera without a trusted calibration (why off: design_decisions.md)
     final_refine_focal: bool = False
     # "window": sliding-window bundle adjustment (geometry.window_ba: no scale locked in by
     # early linearisation); "batch" / "isam2": gtsam's Batch / Incremental FixedLagSmoother

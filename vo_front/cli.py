@@ -427,7 +427,7 @@ def run(args: argparse.Namespace, *, capture=None, tracker: Tracker | None = Non
         if note:
             metrics.extra["final_bundle_adjustment"] = note
         refined = getattr(frontend.odometry, "focal_refined", None)
-        if refined is not None:  # the calibration is off: say so, the user may fix it
+        if refined is not None:  # the opt-in refit moved the focal length: say so
             metrics.extra["focal_refined_px"] = refined
             _warn(
                 bar,
