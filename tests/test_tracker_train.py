@@ -116,6 +116,15 @@ def test_train_resume_export(tmp_path):
         dataset_fn=stand_in,
     )
     assert load_checkpoint(tmp_path / "run2" / "last.pt")["train"]["global_step"] == 2
+    # the weights started from keep their architecture (d_model 32) unless cfg.model says
+    train(
+        small_config(stage="fine", steps=1, model={"temperature": 0.07}),
+        tmp_path / "run3",
+        init_from=str(tmp_path / "run" / "last.pt"),
+        dataset_fn=stand_in,
+    )
+    conf = load_checkpoint(tmp_path / "run3" / "last.pt")["config"]["model"]
+    assert conf["d_model"] == 32 and conf["num_layers"] == 1 and conf["temperature"] == 0.07
 
     out = export(str(tmp_path / "run" / "last.pt"), tmp_path / "ship.pt", None, "auto")
     shipped = load_checkpoint(out)

@@ -80,7 +80,8 @@ class TrainConfig:
     threads: int = 1  # torch threads per process (more contend on a small shared CPU)
     workers: int = 0  # DataLoader workers (pair generation is cheap next to a training step)
     bf16: bool = False
-    model: dict = field(default_factory=dict)  # TransformerTracker config overrides
+    # TransformerTracker config overrides, on top of the config of the weights started from
+    model: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -487,7 +488,10 @@ def train(
 
     plan = stage_plan(cfg)
     backbone = load_backbone(backbone_path).to(device)
-    model = TransformerTracker(cfg.model).to(device)
+    # the architecture of the weights started from, with cfg.model's overrides on top
+    source = resume or init_from
+    source_conf = load_checkpoint(source).get("config", {}).get("model", {}) if source else {}
+    model = TransformerTracker({**source_conf, **cfg.model}).to(device)
     start_stage, start_step, global_step, best = 0, 0, 0, -1.0
     opt_state = None
     if init_from:  # weights only: a new schedule (e.g. a longer stage after a finished run)
