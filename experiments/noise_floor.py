@@ -2,7 +2,8 @@
 
     python experiments/noise_floor.py [SEQ ...] [--profiles fast] [--seed 30[,31 ...]]
                                      [--trackers transformer] [--noise-px 0.01] [--noise-seed 1]
-                                     [--baseline VO.json] [--cache DIR] [--out DIR] [--json OUT]
+                                     [--baseline VO.json] [--set KEY=VALUE ...]
+                                     [--cache DIR] [--out DIR] [--json OUT]
 
 Each run goes through `benchmarks.vo`'s code path twice: as it is, and with Gaussian noise
 of ``--noise-px`` px per axis added to every track's undistorted position before the
@@ -15,7 +16,8 @@ Prints each run's ATE (% of the path) both ways and their ratio, then per profil
 geometric mean of the ratios, the standard deviation ``sd`` of their logarithms, and the
 band a change judged on ``n`` such runs must leave to stand out from chance: a geometric-
 mean ratio outside exp(+-2 sd / sqrt(n)). ``--baseline`` takes the unperturbed runs from a
-``benchmarks/vo.py --json`` file of the same code instead of running them again.
+``benchmarks/vo.py --json`` file of the same code (and the same ``--set`` settings) instead
+of running them again; ``--set KEY=VALUE`` applies a setting to every run, as in vo.py.
 """
 
 from __future__ import annotations
@@ -114,6 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise-px", type=float, default=0.01, help="perturbation std (px per axis)")
     p.add_argument("--noise-seed", type=int, default=1, help="seed of the perturbation")
     p.add_argument("--baseline", type=Path, default=None, help="vo.py --json of the same code")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting for every run, as vo.py's (e.g. tracker.transformer.weights=W.pt)",
+    )
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "noise_floor")
     p.add_argument("--json", type=Path, default=None, help="write runs and summary here")
@@ -140,10 +150,11 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 plain = baseline.get((seq.name, tr))
                 if plain is None:
-                    plain = vo.run_one(seq, tr, args.out / f"{seq.name}__{tr}", args.max_frames)
+                    out = args.out / f"{seq.name}__{tr}"
+                    plain = vo.run_one(seq, tr, out, args.max_frames, overrides=args.overrides)
                 with perturbed_odometry(args.noise_px, args.noise_seed):
                     out = args.out / f"{seq.name}__{tr}__noise"
-                    noisy = vo.run_one(seq, tr, out, args.max_frames)
+                    noisy = vo.run_one(seq, tr, out, args.max_frames, overrides=args.overrides)
             except (VoFrontError, TrackerError) as exc:
                 print(f"{seq.name} / {tr}: error: {exc}", file=sys.stderr)
                 continue

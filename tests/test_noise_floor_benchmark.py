@@ -64,6 +64,12 @@ def test_run_on_a_rendered_sequence(tmp_path, capsys):
     assert doc["summary"][0]["profile"] == "fast" and doc["summary"][0]["runs"] == 1
     assert (tmp_path / "runs" / "fast_20f_240x180_s0__klt__noise" / "trajectory.txt").exists()
 
+    # --set reaches both runs (their config.yaml), as it does in vo.py
+    argv += ["--set", "frontend.anchor_max_age=7"]
+    assert noise_floor.main(argv) == 0
+    for name in ("fast_20f_240x180_s0__klt", "fast_20f_240x180_s0__klt__noise"):
+        assert "anchor_max_age: 7" in (tmp_path / "runs" / name / "config.yaml").read_text()
+
 
 def test_bad_baseline_is_a_clear_error(tmp_path):
     bad = tmp_path / "vo.json"
