@@ -2,7 +2,7 @@
 
     python experiments/noise_floor.py [SEQ ...] [--profiles fast] [--seed 30[,31 ...]]
                                      [--trackers transformer] [--noise-px 0.01] [--noise-seed 1]
-                                     [--baseline VO.json] [--set KEY=VALUE ...]
+                                     [--baseline VO.json] [--config FILE] [--set KEY=VALUE ...]
                                      [--cache DIR] [--out DIR] [--json OUT]
 
 Each run goes through `benchmarks.vo`'s code path twice: as it is, and with Gaussian noise
@@ -17,7 +17,7 @@ geometric mean of the ratios, the standard deviation ``sd`` of their logarithms,
 band a change judged on ``n`` such runs must leave to stand out from chance: a geometric-
 mean ratio outside exp(+-2 sd / sqrt(n)). ``--baseline`` takes the unperturbed runs from a
 ``benchmarks/vo.py --json`` file of the same code (and the same ``--set`` settings) instead
-of running them again; ``--set KEY=VALUE`` applies a setting to every run, as in vo.py.
+of running them again; ``--config`` / ``--set KEY=VALUE`` apply to every run, as in vo.py.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ if __package__ in (None, ""):  # run as a file: the repo root holds the benchmar
     sys.path.insert(0, str(ROOT))
 
 from benchmarks import vo  # noqa: E402  (rendering, one run, argument types)
+from vo_front import cli  # noqa: E402
 
 
 @contextlib.contextmanager
@@ -116,14 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise-px", type=float, default=0.01, help="perturbation std (px per axis)")
     p.add_argument("--noise-seed", type=int, default=1, help="seed of the perturbation")
     p.add_argument("--baseline", type=Path, default=None, help="vo.py --json of the same code")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a setting for every run, as vo.py's (e.g. tracker.transformer.weights=W.pt)",
-    )
+    cli.add_settings_arguments(p)  # --config / --set for every run, as vo.py's
     p.add_argument("--cache", type=Path, default=ROOT / "out" / "bench_cache")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "noise_floor")
     p.add_argument("--json", type=Path, default=None, help="write runs and summary here")
@@ -131,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.noise_px > 0:
         p.error(f"--noise-px must be > 0, got {args.noise_px}")
     baseline = _baseline_rows(args.baseline)
+    settings = (args.config, args.overrides)
     commit = vo._git_commit()  # at the start, as vo.py: a commit made meanwhile is not these runs'
     from tracker.errors import TrackerError
     from vo_front.errors import VoFrontError
@@ -151,10 +146,10 @@ def main(argv: list[str] | None = None) -> int:
                 plain = baseline.get((seq.name, tr))
                 if plain is None:
                     out = args.out / f"{seq.name}__{tr}"
-                    plain = vo.run_one(seq, tr, out, args.max_frames, overrides=args.overrides)
+                    plain = vo.run_one(seq, tr, out, args.max_frames, *settings)
                 with perturbed_odometry(args.noise_px, args.noise_seed):
                     out = args.out / f"{seq.name}__{tr}__noise"
-                    noisy = vo.run_one(seq, tr, out, args.max_frames, overrides=args.overrides)
+                    noisy = vo.run_one(seq, tr, out, args.max_frames, *settings)
             except (VoFrontError, TrackerError) as exc:
                 print(f"{seq.name} / {tr}: error: {exc}", file=sys.stderr)
                 continue
