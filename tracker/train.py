@@ -488,18 +488,17 @@ def train(
 
     plan = stage_plan(cfg)
     backbone = load_backbone(backbone_path).to(device)
-    # the architecture of the weights started from, with cfg.model's overrides on top
+    # the weights started from: a resumed run's, or --init-from's (weights only: a new
+    # schedule); their architecture, with cfg.model's overrides on top
     source = resume or init_from
-    source_conf = load_checkpoint(source).get("config", {}).get("model", {}) if source else {}
-    model = TransformerTracker({**source_conf, **cfg.model}).to(device)
+    blob = load_checkpoint(source) if source else {}
+    model = TransformerTracker({**blob.get("config", {}).get("model", {}), **cfg.model})
+    model = model.to(device)
+    if source:
+        load_state(model, blob["model"], source, "model")
     start_stage, start_step, global_step, best = 0, 0, 0, -1.0
     opt_state = None
-    if init_from:  # weights only: a new schedule (e.g. a longer stage after a finished run)
-        blob = load_checkpoint(init_from)
-        load_state(model, blob["model"], init_from, "model")
     if resume:
-        blob = load_checkpoint(resume)
-        load_state(model, blob["model"], resume, "model")
         tr = blob.get("train", {})
         start_stage, start_step = tr.get("stage_index", 0), tr.get("stage_step", 0)
         global_step, best = tr.get("global_step", 0), tr.get("best", -1.0)
